@@ -1,0 +1,1 @@
+"""dynsurf: adaptive neural dynamic surface control."""
