@@ -1,1 +1,31 @@
-"""dynsurf: adaptive neural dynamic surface control."""
+"""dynsurf: adaptive neural dynamic surface control, reproduced faithfully and run fast.
+
+Examples
+--------
+>>> import dynsurf as ds
+>>> sc = ds.scenario("chen2016/smd-case1")                       # doctest: +SKIP
+>>> res = ds.simulate(sc.with_(**{"actuator.v_max": 10}))        # doctest: +SKIP
+>>> res.metrics()["IAE"]                                         # doctest: +SKIP
+"""
+
+from dynsurf.engine.simulate import simulate
+from dynsurf.results.result import Result, SimulationStopped, Status
+from dynsurf.scenarios.loader import (
+    ScenarioError,
+    builtin_names,
+    from_dict,
+    load,
+    with_overrides,
+)
+from dynsurf.scenarios.schema import Scenario
+
+__version__ = "0.1.0"
+
+
+def scenario(name: str) -> Scenario:
+    """Load a built-in scenario by name (``dynsurf list`` shows them)."""
+    return load(name)
+
+
+__all__ = ["Result", "Scenario", "ScenarioError", "SimulationStopped", "Status", "builtin_names",
+           "from_dict", "load", "scenario", "simulate", "with_overrides"]

@@ -1,0 +1,65 @@
+"""Packing a closed loop into plain arrays for the compiled kernel."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+class ParamBuilder:
+    """Append float blocks to one parameter vector and remember their offsets."""
+
+    def __init__(self) -> None:
+        self._chunks: list[np.ndarray] = []
+        self._n = 0
+
+    def add(self, values: Any) -> tuple[int, int]:
+        """Append ``values``; return ``(offset, length)``."""
+        arr = np.atleast_1d(np.asarray(values, dtype=float)).ravel()
+        off = self._n
+        self._chunks.append(arr)
+        self._n += arr.size
+        return off, arr.size
+
+    def array(self) -> np.ndarray:
+        """The concatenated float64 vector."""
+        if not self._chunks:
+            return np.zeros(0)
+        return np.ascontiguousarray(np.concatenate(self._chunks))
+
+
+@dataclass
+class Packed:
+    """A closed loop ready for the kernel, with the names that make its arrays readable.
+
+    Attributes
+    ----------
+    p, ip : ndarray
+        Float parameters and integer layout (engine header + family part).
+    x0, m0 : ndarray
+        Initial state (filters completed by the family's ``init``) and step memory.
+    state_names, signal_names : list of str
+        Names of the entries of the state and of the recorded signal vector.
+    metric_signals : list of str
+        Signals whose metric accumulators the kernel keeps (for example ``e``, ``v``).
+    has_memory : bool
+        Whether the family keeps step memory that an adaptive solver cannot honour.
+    """
+
+    p: np.ndarray
+    ip: np.ndarray
+    x0: np.ndarray
+    m0: np.ndarray
+    state_names: list[str]
+    signal_names: list[str]
+    metric_signals: list[str]
+    has_memory: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def metric_idx(self) -> np.ndarray:
+        """Indices of :attr:`metric_signals` in the signal vector."""
+        return np.array([self.signal_names.index(s) for s in self.metric_signals],
+                        dtype=np.int64)

@@ -1,0 +1,182 @@
+"""The one entry point: a validated scenario in, a :class:`~dynsurf.results.Result` out."""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from typing import Any, Literal
+
+import numpy as np
+
+from dynsurf.engine import dispatch
+from dynsurf.engine.kernel import run_kernel
+from dynsurf.engine.layout import ACC_SIZE, DIVERGED, IP_NSIG, IP_NW, OK
+from dynsurf.engine.packing import Packed
+from dynsurf.results.result import Result, Status
+from dynsurf.scenarios.loader import scenario_dict
+from dynsurf.scenarios.schema import Scenario
+
+OnFailure = Literal["warn", "raise", "ignore"]
+
+
+def pack(sc: Scenario, plant: Any = None) -> Packed:
+    """Pack a scenario for the kernel, choosing the closed-loop family by controller type."""
+    if sc.controller.type == "chen2016":
+        from dynsurf.loops.chen2016_pack import pack_chen2016
+
+        override = plant.block() if plant is not None else None
+        return pack_chen2016(sc, override)
+    raise ValueError(f"controller.type {sc.controller.type!r} has no closed-loop family")
+
+
+def _where(packed: Packed, index: float) -> str:
+    i = int(index)
+    if i >= 0:
+        return f"state {packed.state_names[i]!r}" if i < len(packed.state_names) else "state"
+    j = -1 - i
+    return f"signal {packed.signal_names[j]!r}" if j < len(packed.signal_names) else "signal"
+
+
+def status_of(packed: Packed, info: np.ndarray) -> Status:
+    """Decode the kernel's ``info`` vector into a :class:`Status`."""
+    code = int(info[0])
+    if code == OK:
+        return Status()
+    if code == DIVERGED:
+        where = _where(packed, info[2])
+    else:
+        where = packed.extra.get("describe_index", lambda c, i: f"index {int(i)}")(code, info[2])
+    return Status(code=code, time=float(info[1]), where=where, value=float(info[3]))
+
+
+def _settings(sc: Scenario, packed: Packed, wall: float, engine: str) -> dict[str, Any]:
+    s = sc.simulation
+    out = {"solver": s.solver, "dt": s.dt, "t_final": s.t_final, "timing": s.timing,
+           "Ts": s.Ts, "record_every": s.record_every, "t_window": s.t_window,
+           "engine": engine, "wall_time_s": wall}
+    if s.solver == "adaptive":
+        out.update(method=s.method, rtol=s.rtol, atol=s.atol)
+    out.update({k: v for k, v in packed.extra.items() if not callable(v)})
+    return out
+
+
+def _finish(res: Result, on_failure: OnFailure) -> Result:
+    if not res.ok:
+        if on_failure == "raise":
+            res.raise_for_status()
+        elif on_failure == "warn":
+            warnings.warn(f"simulation stopped: {res.status.message}", RuntimeWarning,
+                          stacklevel=3)
+    return res
+
+
+def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
+             on_failure: OnFailure = "warn") -> Result:
+    """Simulate one closed loop.
+
+    Parameters
+    ----------
+    sc : Scenario
+        A validated scenario (:func:`dynsurf.load`, :func:`dynsurf.scenario`).
+    record : bool
+        Keep the time series (otherwise only the initial sample and online metrics).
+    plant : PythonPlant, optional
+        A plant written in plain Python replacing the scenario's plant; the loop then runs
+        interpreted (about two orders of magnitude slower, see
+        :mod:`dynsurf.engine.python_plant`).
+    on_failure : {"warn", "raise", "ignore"}
+        What to do when the run stops early (divergence, bound violation…).  The partial
+        result is kept in every case (in ``SimulationStopped.result`` when raising).
+
+    Returns
+    -------
+    Result
+
+    Examples
+    --------
+    >>> import dynsurf as ds
+    >>> res = ds.simulate(ds.scenario("chen2016/smd-case1"))  # doctest: +SKIP
+    >>> res.metrics()["IAE"]  # doctest: +SKIP
+    """
+    packed = pack(sc, plant)
+    if sc.simulation.solver == "adaptive":
+        if plant is not None:
+            raise ValueError("solver='adaptive' does not take a Python plant; use rk4")
+        return _finish(_simulate_adaptive(sc, packed), on_failure)
+    kernel = run_kernel
+    engine = "compiled"
+    if plant is not None:
+        from dynsurf.engine.python_plant import interpreted_kernel
+
+        kernel = interpreted_kernel(plant)
+        engine = "interpreted (Python plant)"
+    s = sc.simulation
+    n_steps = s.n_steps
+    stride = s.record_every
+    n_rec = n_steps // stride + 1
+    sig_rec = np.zeros((n_rec if record else 1, int(packed.ip[IP_NSIG])))
+    midx = packed.metric_idx
+    acc = np.zeros((midx.size, ACC_SIZE))
+    info = np.zeros(4)
+    x_end = np.zeros_like(packed.x0)
+    ts_steps = int(round(s.Ts / s.dt)) if s.timing == "sampled" else 1
+    tw = math.inf if s.t_window is None else s.t_window
+    t_start = time.perf_counter()
+    done = kernel(packed.x0, packed.m0, packed.p, packed.ip, 0.0, s.dt, n_steps,
+                  s.timing == "sampled", ts_steps, stride, record, sig_rec, midx, tw, acc,
+                  s.divergence_bound, x_end, info)
+    wall = time.perf_counter() - t_start
+    kept = done // stride + 1 if record else 1
+    t = np.arange(kept) * (stride * s.dt)
+    res = Result(t=t, data=sig_rec[:kept].copy(), names=list(packed.signal_names),
+                 scenario=scenario_dict(sc), settings=_settings(sc, packed, wall, engine),
+                 status=status_of(packed, info),
+                 acc={name: acc[j].copy() for j, name in enumerate(packed.metric_signals)})
+    res.settings["steps_done"] = int(done)
+    return _finish(res, on_failure)
+
+
+def _simulate_adaptive(sc: Scenario, packed: Packed) -> Result:
+    """Adaptive ``solve_ivp`` mode, for checking the convergence of the fixed-step runs."""
+    from scipy.integrate import solve_ivp
+
+    if packed.has_memory:
+        raise ValueError("solver='adaptive' cannot honour this loop's step memory "
+                         "(hysteresis); use solver='rk4'")
+    s = sc.simulation
+    if s.timing != "continuous":
+        raise ValueError("solver='adaptive' supports timing='continuous' only")
+    p, ip = packed.p, packed.ip
+    x0 = packed.x0.copy()
+    m = packed.m0.copy()
+    w = np.zeros(int(ip[IP_NW]))
+    info = np.zeros(4)
+    dispatch.fam_init(0.0, x0, m, p, ip, w, info)
+    dx = np.zeros_like(x0)
+
+    def fun(t: float, x: np.ndarray) -> np.ndarray:
+        dispatch.fam_rhs(t, x, m, p, ip, dx, w, False, info)
+        return dx.copy()
+
+    n_steps = s.n_steps
+    t_eval = np.arange(0, n_steps + 1, s.record_every) * s.dt
+    t_eval[-1] = min(t_eval[-1], s.t_final)
+    t0 = time.perf_counter()
+    sol = solve_ivp(fun, (0.0, float(t_eval[-1])), x0, method=s.method, t_eval=t_eval,
+                    rtol=s.rtol, atol=s.atol)
+    wall = time.perf_counter() - t0
+    nsig = int(ip[IP_NSIG])
+    data = np.zeros((sol.t.size, nsig))
+    sig = np.zeros(nsig)
+    for i in range(sol.t.size):
+        dispatch.fam_signals(float(sol.t[i]), np.ascontiguousarray(sol.y[:, i]), m, p, ip, sig,
+                             w, False, info)
+        data[i] = sig
+    status = Status() if sol.success else Status(code=DIVERGED, time=float(sol.t[-1]),
+                                                 where="solve_ivp", value=math.nan)
+    res = Result(t=sol.t, data=data, names=list(packed.signal_names), scenario=scenario_dict(sc),
+                 settings=_settings(sc, packed, wall, f"scipy solve_ivp {s.method}"),
+                 status=status)
+    res.settings["nfev"] = int(sol.nfev)
+    return res

@@ -1,0 +1,154 @@
+"""Closed loop of P1: SISO plant + static actuator + adaptive neural DSC-ISMC + reference.
+
+State ``x = [plant state (nx_p), ∫e, β_2..β_n, Ŵ (q), ε̂_N]``; step memory ``m = [u_held]``
+(used in sampled timing only).  The family-specific part of ``ip`` (after the engine header)
+and the work array are laid out by :class:`dynsurf.loops.chen2016_pack.Chen2016Layout`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from dynsurf.blocks.actuators import actuator_eval
+from dynsurf.blocks.controller_chen2016 import isdsc_law
+from dynsurf.blocks.plants import plant_canonical, plant_deriv
+from dynsurf.blocks.references import reference_eval
+from dynsurf.engine.layout import IP_HEADER, OK
+
+# family ip offsets
+I_N = IP_HEADER + 0
+I_NXP = IP_HEADER + 1
+I_PLANT_KIND = IP_HEADER + 2
+I_PLANT_OFF = IP_HEADER + 3
+I_PLANT_LEN = IP_HEADER + 4
+I_REF_KIND = IP_HEADER + 5
+I_REF_OFF = IP_HEADER + 6
+I_REF_LEN = IP_HEADER + 7
+I_ACT_KIND = IP_HEADER + 8
+I_ACT_OFF = IP_HEADER + 9  # p[off] = v_max
+I_CP_OFF = IP_HEADER + 10
+I_CP_LEN = IP_HEADER + 11
+I_Q = IP_HEADER + 12
+I_USE_NN = IP_HEADER + 13
+I_ROBUST = IP_HEADER + 14
+I_CODES = IP_HEADER + 15  # q codes follow
+
+# work array: [z (n), yref (3), aux (3n+1), phi (q), u, v, scratch (controller-state size)]
+
+
+def work_size(n: int, q: int, nx: int, nxp: int) -> int:
+    """Size of the work array for order ``n``, ``q`` weights and ``nx`` states."""
+    return 4 * n + 6 + q + (nx - nxp)
+
+
+@njit(cache=True)
+def _scratch(x: np.ndarray, ip: np.ndarray, w: np.ndarray) -> np.ndarray:
+    o = 4 * ip[I_N] + 6 + ip[I_Q]
+    return w[o : o + x.size - ip[I_NXP]]
+
+
+@njit(cache=True)
+def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+              w: np.ndarray, dxc: np.ndarray, use_held: bool, init: bool) -> float:
+    """Compute the control at ``(t, x)``; fill the work array; return the applied ``v``."""
+    n = ip[I_N]
+    nxp = ip[I_NXP]
+    q = ip[I_Q]
+    pp = p[ip[I_PLANT_OFF] : ip[I_PLANT_OFF] + ip[I_PLANT_LEN]]
+    z = w[0:n]
+    yref = w[n : n + 3]
+    aux = w[n + 3 : n + 3 + 3 * n + 1]
+    phi = w[4 * n + 4 : 4 * n + 4 + q]
+    plant_canonical(ip[I_PLANT_KIND], x[0:nxp], pp, z)
+    reference_eval(ip[I_REF_KIND], t, p[ip[I_REF_OFF] : ip[I_REF_OFF] + ip[I_REF_LEN]], yref)
+    u = isdsc_law(n, z, yref, x[nxp:], p[ip[I_CP_OFF] : ip[I_CP_OFF] + ip[I_CP_LEN]],
+                  ip[I_CODES : I_CODES + q], ip[I_USE_NN] != 0, ip[I_ROBUST] != 0, init,
+                  dxc, aux, phi)
+    if use_held:
+        u = m[0]
+    v = actuator_eval(ip[I_ACT_KIND], u, p[ip[I_ACT_OFF]])
+    w[4 * n + 4 + q] = u
+    w[4 * n + 5 + q] = v
+    return v
+
+
+@njit(cache=True)
+def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+         w: np.ndarray, info: np.ndarray) -> int:
+    """Set ``β_i(0) = z̄_i(0)`` (P1 §Step 1–n) and the held control."""
+    dxc = _scratch(x, ip, w)
+    _evaluate(t, x, m, p, ip, w, dxc, False, True)
+    m[0] = w[4 * ip[I_N] + 4 + ip[I_Q]]
+    return OK
+
+
+@njit(cache=True)
+def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+        dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
+    """Closed-loop derivative ``dx = F(t, x)``."""
+    nxp = ip[I_NXP]
+    v = _evaluate(t, x, m, p, ip, w, dx[nxp:], use_held, False)
+    if use_held:
+        dx[nxp:] = 0.0
+    pp = p[ip[I_PLANT_OFF] : ip[I_PLANT_OFF] + ip[I_PLANT_LEN]]
+    plant_deriv(ip[I_PLANT_KIND], t, x[0:nxp], v, pp, dx[0:nxp])
+    return OK
+
+
+@njit(cache=True)
+def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+            w: np.ndarray, info: np.ndarray) -> int:
+    """Sampled timing: compute and hold ``u`` at a sample instant."""
+    dxc = _scratch(x, ip, w)
+    _evaluate(t, x, m, p, ip, w, dxc, False, False)
+    m[0] = w[4 * ip[I_N] + 4 + ip[I_Q]]
+    return OK
+
+
+@njit(cache=True)
+def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+             w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
+    """Nothing to update: P1's actuator has no memory."""
+    return OK
+
+
+@njit(cache=True)
+def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+            sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
+    """Write the recorded signals (names in ``Chen2016Layout.signal_names``)."""
+    n = ip[I_N]
+    nxp = ip[I_NXP]
+    q = ip[I_Q]
+    dxc = _scratch(x, ip, w)
+    v = _evaluate(t, x, m, p, ip, w, dxc, use_held, False)
+    aux = w[n + 3 : n + 3 + 3 * n + 1]
+    sig[0] = w[0]  # y = z_1
+    sig[1] = w[n]  # y_d
+    sig[2] = w[n + 1]  # yd_dot
+    sig[3] = aux[0]  # e
+    sig[4] = w[4 * n + 4 + q]  # u
+    sig[5] = v
+    wn = 0.0
+    for k in range(q):
+        wn += x[nxp + n + k] ** 2
+    sig[6] = math.sqrt(wn)
+    sig[7] = x[nxp + n + q]  # ε̂_N
+    sig[8] = x[nxp]  # ∫e
+    sig[9] = aux[3 * n - 1]  # NN term
+    sig[10] = aux[3 * n]  # robust term
+    o = 11
+    for i in range(n):
+        sig[o + i] = aux[1 + i]  # s_i
+    o += n
+    for i in range(n - 1):
+        sig[o + i] = x[nxp + 1 + i]  # β_{i+2}
+    o += n - 1
+    for i in range(n):
+        sig[o + i] = w[i]  # z_i
+    o += n
+    for i in range(nxp):
+        sig[o + i] = x[i]
+    return OK

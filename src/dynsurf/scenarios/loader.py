@@ -1,0 +1,183 @@
+"""Loading, overriding and listing scenarios.
+
+Errors are :class:`ScenarioError`, one line each: ``FILE: field a.b[2]: what is allowed``.
+"""
+
+from __future__ import annotations
+
+import copy
+import re
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from dynsurf.scenarios.schema import Scenario
+
+TAGS = ("confirmed", "inferred", "unknown")
+_PROV_KEYS = {"value", "tag", "note"}
+
+
+class ScenarioError(ValueError):
+    """A scenario file or override is invalid; the message is one line."""
+
+
+def _data_root() -> Path:
+    return Path(str(resources.files("dynsurf.scenarios") / "data"))
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios shipped with dynsurf (``study/case``)."""
+    root = _data_root()
+    return sorted(str(p.relative_to(root).with_suffix("")) for p in root.rglob("*.toml"))
+
+
+def _strip_provenance(obj: Any, path: str, prov: dict[str, dict[str, str]], src: str) -> Any:
+    if isinstance(obj, dict):
+        if "value" in obj and set(obj) <= _PROV_KEYS:
+            tag = obj.get("tag", "confirmed")
+            if tag not in TAGS:
+                raise ScenarioError(f"{src}: field {path}: tag must be one of {TAGS} "
+                                    f"(got {tag!r})")
+            prov[path] = {"tag": tag, "note": str(obj.get("note", ""))}
+            return obj["value"]
+        return {k: _strip_provenance(v, f"{path}.{k}" if path else k, prov, src)
+                for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_strip_provenance(v, f"{path}[{i}]", prov, src) for i, v in enumerate(obj)]
+    return obj
+
+
+def _loc(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        elif part in {"spring_mass_damper", "flexible_joint", "canonical_linear", "sinusoids",
+                      "step", "piecewise_linear", "chen2016_trapezoid", "saturation",
+                      "smooth_saturation", "none", "backlash_hysteresis", "chen2016",
+                      "liu2016", "liu2016_mimo"} or str(part).startswith("function-"):
+            continue  # discriminator tags pydantic adds to the location
+        else:
+            out += f".{part}" if out else str(part)
+    return out or "(top level)"
+
+
+def format_validation_error(err: ValidationError, src: str) -> str:
+    """One line naming the file, the first failing field and what is allowed."""
+    e = err.errors(include_url=False)[0]
+    field = _loc(tuple(e["loc"]))
+    kind = e["type"]
+    if kind == "missing":
+        msg = "missing required key"
+    elif kind == "extra_forbidden":
+        msg = "unknown key"
+    else:
+        msg = e["msg"].removeprefix("Value error, ")
+        if "input" in e and kind not in ("model_type",) and not isinstance(e["input"], dict):
+            msg += f" (got {e['input']!r})"
+    more = len(err.errors()) - 1
+    tail = f" [+{more} more]" if more > 0 else ""
+    return f"{src}: field {field}: {msg}{tail}"
+
+
+def from_dict(data: dict[str, Any], src: str = "<dict>") -> Scenario:
+    """Validate a raw scenario mapping (provenance tables allowed)."""
+    prov: dict[str, dict[str, str]] = {}
+    clean = _strip_provenance(copy.deepcopy(data), "", prov, src)
+    if "provenance" in clean:
+        raise ScenarioError(f"{src}: field provenance: reserved key, use value/tag/note tables")
+    clean["provenance"] = prov
+    try:
+        return Scenario.model_validate(clean)
+    except ValidationError as err:
+        raise ScenarioError(format_validation_error(err, src)) from None
+
+
+def resolve(name_or_path: str | Path) -> Path:
+    """Map a built-in name (``chen2016/smd-case1``) or a path to an existing TOML file."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" and p.exists():
+        return p
+    cand = _data_root() / f"{name_or_path}.toml"
+    if cand.exists():
+        return cand
+    if p.exists():
+        return p
+    raise ScenarioError(f"{name_or_path}: no such file or built-in scenario "
+                        f"(built-ins: {', '.join(builtin_names())})")
+
+
+def load(name_or_path: str | Path) -> Scenario:
+    """Load and validate a scenario from a TOML file or a built-in name."""
+    path = resolve(name_or_path)
+    src = str(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{src}: not valid TOML: {err}") from None
+    return from_dict(data, src)
+
+
+_PART = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
+
+
+def set_path(data: dict[str, Any], path: str, value: Any) -> None:
+    """Set ``value`` at a dotted path such as ``controller.k[1]`` in a raw mapping."""
+    node: Any = data
+    parts = path.split(".")
+    for depth, part in enumerate(parts):
+        mt = _PART.match(part)
+        if not mt:
+            raise ScenarioError(f"--set {path}: malformed path element {part!r}")
+        key, idx = mt.group(1), [int(i) for i in re.findall(r"\d+", mt.group(2))]
+        last = depth == len(parts) - 1
+        if not isinstance(node, dict):
+            raise ScenarioError(f"--set {path}: {key!r} is not inside a table")
+        if key not in node and not (last and not idx):
+            if key == "lambda_" and "lambda" in node:
+                key = "lambda"
+            else:
+                raise ScenarioError(f"--set {path}: no field {key!r} (have: "
+                                    f"{', '.join(sorted(node))})")
+        if last and not idx:
+            node[key] = value
+            return
+        if last:
+            target = node[key]
+            for i in idx[:-1]:
+                target = target[i]
+            if not isinstance(target, list) or idx[-1] >= len(target):
+                raise ScenarioError(f"--set {path}: index out of range")
+            target[idx[-1]] = value
+            return
+        node = node[key]
+        for i in idx:
+            if not isinstance(node, list) or i >= len(node):
+                raise ScenarioError(f"--set {path}: index out of range")
+            node = node[i]
+
+
+def scenario_dict(sc: Scenario) -> dict[str, Any]:
+    """The scenario as a plain mapping (aliases used, provenance dropped)."""
+    d = sc.model_dump(by_alias=True, exclude={"provenance"})
+    return d
+
+
+def with_overrides(sc: Scenario, overrides: dict[str, Any], src: str = "override") -> Scenario:
+    """Return a new validated scenario with dotted-path overrides applied."""
+    data = scenario_dict(sc)
+    for path, value in overrides.items():
+        set_path(data, path, value)
+    new = from_dict(data, src)
+    return new.model_copy(update={"provenance": sc.provenance})
+
+
+def parse_value(text: str) -> Any:
+    """Parse the right-hand side of ``--set key=value`` as a TOML value (fallback: string)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
