@@ -25,6 +25,11 @@ def pack(sc: Scenario, plant: Any = None) -> Packed:
     if sc.controller.type == "chen2016":
         from dynsurf.loops.chen2016_pack import pack_chen2016
 
+        if sc.plant.type == "python" and plant is None:
+            raise ValueError("plant.type = 'python' needs simulate(..., plant=PythonPlant(...))")
+        if plant is not None and plant.order != sc.plant.order:
+            raise ValueError(f"plant.order: the Python plant has order {plant.order} but the "
+                             f"scenario's controller expects {sc.plant.order}")
         override = plant.block() if plant is not None else None
         return pack_chen2016(sc, override)
     raise ValueError(f"controller.type {sc.controller.type!r} has no closed-loop family")

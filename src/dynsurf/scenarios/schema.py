@@ -200,8 +200,17 @@ class CanonicalLinear(_Strict):
         return len(self.a)
 
 
+class PythonPlantSpec(_Strict):
+    """A plant supplied at run time as Python callables (``simulate(sc, plant=PythonPlant)``)."""
+
+    type: Literal["python"]
+    order: Annotated[int, Field(ge=2, le=9)]
+    description: str = ""
+
+
 PlantSpec = Annotated[
-    SpringMassDamper | FlexibleJoint | CanonicalLinear, Field(discriminator="type")
+    SpringMassDamper | FlexibleJoint | CanonicalLinear | PythonPlantSpec,
+    Field(discriminator="type"),
 ]
 
 

@@ -1,0 +1,121 @@
+"""Plants written in plain Python, run through the *same* closed-loop code, interpreted.
+
+The compiled loop cannot call a Python function.  Instead of keeping a second, Python copy of
+the step loop (which could drift from the compiled one), :func:`interpreted_kernel` builds
+new function objects from the very code objects of the kernel, the dispatch layer and the P1
+family, with their global names ``plant_deriv`` / ``plant_canonical`` bound to the user's
+functions.  Every equation of the controller, actuator and reference still runs compiled; the
+step loop and the plant run in the interpreter, roughly 100× slower than a built-in plant.
+
+Examples
+--------
+>>> import numpy as np
+>>> def f(t, x, v, prm):            # a pendulum driven by v
+...     return np.array([x[1], -prm["g"] * np.sin(x[0]) + v])
+>>> pend = PythonPlant(f, order=2, x0=[0.0, 0.0], params={"g": 9.81})
+>>> # ds.simulate(scenario_with_plant_type_python, plant=pend)
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from dynsurf.engine import dispatch, kernel
+from dynsurf.loops import chen2016
+
+#: Plant kind code of a Python plant (never reaches compiled code).
+PYTHON_KIND = -1
+
+
+class PythonPlant:
+    """A SISO plant given as Python callables.
+
+    Parameters
+    ----------
+    f : callable
+        ``f(t, x, v, params) -> dx``: state derivative under the actuator output ``v``.
+    order : int
+        Order ``n`` of the canonical form (number of controller steps).
+    x0 : sequence of float
+        Initial state (its length is the state size).
+    z : callable, optional
+        ``z(x, params) -> z_1..z_n``, the canonical coordinates the controller feeds back.
+        Default: the first ``order`` states.
+    params : dict, optional
+        Passed to ``f`` and ``z`` unchanged.
+    state_names : sequence of str, optional
+        Names of the states (default ``x1, x2, …``).
+    """
+
+    def __init__(self, f: Callable[..., Any], order: int, x0: Sequence[float],
+                 z: Callable[..., Any] | None = None, params: dict[str, Any] | None = None,
+                 state_names: Sequence[str] | None = None) -> None:
+        if not callable(f):
+            raise ValueError("plant.f must be callable f(t, x, v, params) -> dx")
+        if z is not None and not callable(z):
+            raise ValueError("plant.z must be callable z(x, params) -> z")
+        x0a = np.asarray(x0, dtype=float).ravel()
+        if not np.all(np.isfinite(x0a)):
+            raise ValueError(f"plant.x0 must be finite (got {x0a.tolist()})")
+        if not 2 <= order <= 9:
+            raise ValueError(f"plant.order must be in 2..9 (got {order})")
+        if z is None and x0a.size < order:
+            raise ValueError(f"plant.x0 has {x0a.size} states, fewer than order {order}; "
+                             "give z(x, params) to define the canonical coordinates")
+        self.f = f
+        self.z = z
+        self.order = int(order)
+        self.x0 = x0a
+        self.params = dict(params or {})
+        self.state_names = list(state_names) if state_names is not None else [
+            f"x{i + 1}" for i in range(x0a.size)]
+        if len(self.state_names) != x0a.size:
+            raise ValueError("plant.state_names must have one name per state")
+        dx = np.asarray(f(0.0, x0a.copy(), 0.0, self.params), dtype=float).ravel()
+        if dx.shape != x0a.shape:
+            raise ValueError(f"plant.f returned {dx.size} derivatives for {x0a.size} states")
+
+    def block(self) -> tuple[int, list[float], list[float], list[str]]:
+        """``(kind, parameter block, x0, state names)`` as the packer expects."""
+        return PYTHON_KIND, [0.0], self.x0.tolist(), self.state_names
+
+    def deriv_adapter(self, kind: int, t: float, x: np.ndarray, v: float, pp: np.ndarray,
+                      dx: np.ndarray) -> None:
+        """Stand-in for :func:`dynsurf.blocks.plants.plant_deriv`."""
+        dx[:] = self.f(t, x, v, self.params)
+
+    def canonical_adapter(self, kind: int, x: np.ndarray, pp: np.ndarray,
+                          z: np.ndarray) -> None:
+        """Stand-in for :func:`dynsurf.blocks.plants.plant_canonical`."""
+        if self.z is None:
+            z[:] = x[: z.size]
+        else:
+            z[:] = self.z(x, self.params)
+
+
+def _rebind(func: Any, **names: Any) -> types.FunctionType:
+    """A new Python function with ``func``'s code and some globals replaced."""
+    py = getattr(func, "py_func", func)
+    glb = dict(py.__globals__)
+    glb.update(names)
+    return types.FunctionType(py.__code__, glb, py.__name__, py.__defaults__, py.__closure__)
+
+
+def interpreted_kernel(plant: PythonPlant) -> Callable[..., int]:
+    """The kernel's own code, interpreted, with the P1 family's plant calls bound to ``plant``."""
+    ev = _rebind(chen2016._evaluate, plant_canonical=plant.canonical_adapter)
+    fam = types.SimpleNamespace(
+        init=_rebind(chen2016.init, _evaluate=ev),
+        rhs=_rebind(chen2016.rhs, _evaluate=ev, plant_deriv=plant.deriv_adapter),
+        control=_rebind(chen2016.control, _evaluate=ev),
+        step_end=chen2016.step_end,
+        signals=_rebind(chen2016.signals, _evaluate=ev),
+    )
+    d = {name: _rebind(getattr(dispatch, name), chen=fam)
+         for name in ("fam_init", "fam_rhs", "fam_control", "fam_step_end", "fam_signals")}
+    sample = _rebind(kernel._sample, fam_control=d["fam_control"], fam_rhs=d["fam_rhs"])
+    return _rebind(kernel.run_kernel, _sample=sample, **d)

@@ -1,0 +1,180 @@
+"""Engine: RK4 order, timing modes, fixed vs adaptive, dt convergence, the order-n
+recursion, divergence handling, and Python plants."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import p1_dict
+from scipy.linalg import expm
+
+import dynsurf as ds
+from dynsurf.engine import dispatch
+from dynsurf.engine.layout import DIVERGED, IP_NW
+from dynsurf.engine.python_plant import PythonPlant
+from dynsurf.engine.simulate import pack
+
+
+def _linear_loop(dt: float, t_final: float = 2.0):
+    """A closed loop that is exactly affine: S2 (no NN), no robust term, no actuator,
+    constant reference, so x(t) has the closed form expm."""
+    return ds.from_dict(p1_dict(
+        simulation__t_final=t_final, simulation__dt=dt,
+        plant__a=[2.0, 1.0], plant__x0=[0.3, -0.2],
+        reference={"type": "step", "amplitude": 1.0},
+        controller__scheme="S2", controller__robust_term=False,
+        controller__k=[2.0, 3.0], controller__tau=[0.2]))
+
+
+def _exact_states(sc, t_final):
+    pk = pack(sc)
+    x0 = pk.x0.copy()
+    m = pk.m0.copy()
+    w = np.zeros(int(pk.ip[IP_NW]))
+    info = np.zeros(4)
+    dispatch.fam_init(0.0, x0, m, pk.p, pk.ip, w, info)
+    n = x0.size
+    dx = np.zeros(n)
+
+    def f(x):
+        dispatch.fam_rhs(0.0, np.ascontiguousarray(x), m, pk.p, pk.ip, dx, w, False, info)
+        return dx.copy()
+
+    b = f(np.zeros(n))
+    A = np.column_stack([f(np.eye(n)[j]) - b for j in range(n)])
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n] = A
+    aug[:n, n] = b
+    z = expm(aug * t_final) @ np.append(x0, 1.0)
+    return z[:n], pk.state_names
+
+
+def test_rk4_is_fourth_order_on_an_exactly_solvable_loop():
+    exact, names = _exact_states(_linear_loop(0.01), 2.0)
+    errs = []
+    for dt in (0.04, 0.02, 0.01):
+        res = ds.simulate(_linear_loop(dt))
+        got = np.array([res[n][-1] for n in ("x1", "x2", "int_e", "beta2")])
+        want = exact[[names.index(n) for n in ("x1", "x2", "int_e", "beta2")]]
+        errs.append(np.max(np.abs(got - want)))
+    orders = [math.log2(errs[i] / errs[i + 1]) for i in range(2)]
+    assert all(3.7 < o < 4.3 for o in orders), (errs, orders)
+
+
+def _smd(**kw):
+    sc = ds.scenario("chen2016/smd-case1")
+    return sc.with_(**kw) if kw else sc
+
+
+def test_fixed_step_and_adaptive_agree_on_p1_case():
+    kw = {"simulation.t_final": 1.0, "simulation.dt": 1e-4}
+    fixed = ds.simulate(_smd(**kw))
+    adapt = ds.simulate(_smd(**kw, **{"simulation.solver": "adaptive"}))
+    assert adapt.settings["engine"].startswith("scipy")
+    assert fixed.t.shape == adapt.t.shape
+    assert np.max(np.abs(fixed["y"] - adapt["y"])) < 1e-7
+    mf, ma = fixed.metrics(), adapt.metrics()
+    for key in ("IAE", "IAV", "ISDV"):
+        assert mf[key] == pytest.approx(ma[key], rel=1e-5)
+
+
+def test_halving_dt_changes_iae_by_less_than_a_tenth_of_a_percent():
+    a = ds.simulate(_smd(**{"simulation.dt": 1e-4})).metrics()["IAE"]
+    b = ds.simulate(_smd(**{"simulation.dt": 5e-5})).metrics()["IAE"]
+    assert abs(a - b) / b < 1e-3
+
+
+def test_sampled_timing_holds_u_and_approaches_continuous():
+    kw = {"simulation.t_final": 1.0, "simulation.dt": 1e-4, "simulation.timing": "sampled"}
+    res = ds.simulate(_smd(**kw, **{"simulation.Ts": 1e-3}))
+    assert res.settings["timing"] == "sampled" and res.settings["Ts"] == 1e-3
+    u = res["u"]
+    for j in range(20):  # held over each period: samples 10j+1 … 10j+10 share one value
+        block = u[10 * j + 1 : 10 * j + 11]
+        assert np.all(block == block[0])
+    assert u[11] != u[10]
+    cont = ds.simulate(_smd(**{"simulation.t_final": 1.0, "simulation.dt": 1e-4}))
+    fine = ds.simulate(_smd(**kw, **{"simulation.Ts": 1e-4}))
+    assert fine.metrics()["IAE"] == pytest.approx(cont.metrics()["IAE"], rel=1e-2)
+    assert cont.settings["timing"] == "continuous"
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+def test_order_n_recursion_satisfies_its_defining_equations(n):
+    a = {2: [4.0, 4.0], 3: [1.0, 3.0, 3.0], 4: [1.0, 4.0, 6.0, 4.0]}[n]
+    k = {2: [10.0] * 2, 3: [6.0] * 3, 4: [3.0] * 4}[n]
+    lam, tau = 0.5, 0.02
+    sc = ds.from_dict(p1_dict(
+        simulation__t_final=4.0, simulation__dt=2e-4, plant__a=a, plant__x0=[0.1] + [0.0] * (n - 1),
+        controller__k=k, controller__tau=[tau] * (n - 1), controller__lambda=lam))
+    res = ds.simulate(sc)
+    assert res.ok
+    h = res.t[1] - res.t[0]
+    d = lambda x: np.gradient(x, h, edge_order=2)  # noqa: E731
+    e, s1 = res["e"], res["s1"]
+    # eq. 22-23: s1 = e + λ∫e and ṡ1 = z2 − ẏ_d + λ e
+    assert np.allclose(s1, e + lam * res["int_e"], atol=1e-12)
+    assert np.max(np.abs(d(s1) - (res["z2"] - res["yd_dot"] + lam * e))[5:-5]) < 1e-4
+    # z̄_2 = −k1 s1 + ẏ_d − λe; each filter τ β̇_i + β_i = z̄_i; s_i = z_i − β_i;
+    # z̄_{i+1} = −k_i s_i − s_{i−1} + β̇_i
+    zbar = -k[0] * s1 + res["yd_dot"] - lam * e
+    s_prev2 = None
+    s_prev = s1
+    for i in range(2, n + 1):
+        beta = res[f"beta{i}"]
+        bdot = d(beta)
+        assert np.max(np.abs(tau * bdot + beta - zbar)[5:-5]) < 1e-4 * (1 + np.max(np.abs(zbar)))
+        s_i = res[f"s{i}"]
+        assert np.allclose(s_i, res[f"z{i}"] - beta, atol=1e-12)
+        s_prev2, s_prev = s_prev, s_i
+        if i < n:
+            zbar = -k[i - 1] * s_i - s_prev2 + (zbar - beta) / tau
+    # eq. 45: u = −k_n s_n − s_{n−1} − Ŵᵀφ − ε̂_N tanh(s_n/δ)
+    u = -k[-1] * s_prev - s_prev2 - res["nn_term"] - res["robust_term"]
+    assert np.allclose(res["u"], u, atol=1e-10)
+    assert np.allclose(res["robust_term"], res["eps_hat"] * np.tanh(s_prev / 0.5), atol=1e-12)
+    # and it tracks: the error late in the run is far below the reference amplitude 0.5
+    assert np.max(np.abs(e[res.t > 3.0])) < 0.05
+
+
+def test_divergence_stops_with_time_signal_value_and_keeps_data():
+    sc = ds.from_dict(p1_dict(
+        simulation__t_final=10.0, simulation__dt=1e-3, simulation__divergence_bound=1e3,
+        plant__a=[-4.0, 0.0], plant__x0=[1.0, 0.0],
+        actuator={"type": "saturation", "v_max": 0.1},
+        reference={"type": "step", "amplitude": 0.0}))
+    with pytest.warns(RuntimeWarning, match="diverged at t ="):
+        res = ds.simulate(sc)
+    st = res.status
+    assert st.code == DIVERGED and not res.ok
+    assert 1.0 < st.time < 10.0
+    assert abs(st.value) > 1e3 and st.where.split()[0] in ("state", "signal")
+    assert res.t[-1] == pytest.approx(st.time - 1e-3, abs=1e-9)
+    assert np.all(np.isfinite(res.data)) and res.data.shape[0] == res.t.size
+    with pytest.raises(ds.SimulationStopped) as info:
+        ds.simulate(sc, on_failure="raise")
+    assert info.value.result.t.size == res.t.size
+
+
+def test_python_plant_runs_the_same_loop():
+    sc = _smd(**{"simulation.t_final": 0.3})
+    m, c, k = sc.plant.m, sc.plant.c, sc.plant.k
+
+    def f(t, x, v, prm):
+        return np.array([x[1], (-k * x[0] - c * x[1] + v) / m + 0.1 * math.sin(2 * math.pi * t)])
+
+    res_py = ds.simulate(sc, plant=PythonPlant(f, order=2, x0=[0.0, 0.0]))
+    res = ds.simulate(sc)
+    assert res_py.settings["engine"].startswith("interpreted")
+    assert np.allclose(res_py.data, res.data, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="plant.order"):
+        ds.simulate(sc, plant=PythonPlant(lambda t, x, v, p: x, order=3, x0=[0, 0, 0]))
+
+
+def test_python_plant_rejects_bad_callables():
+    with pytest.raises(ValueError, match="plant.f"):
+        PythonPlant(3, order=2, x0=[0.0, 0.0])
+    with pytest.raises(ValueError, match="derivatives"):
+        PythonPlant(lambda t, x, v, p: np.zeros(3), order=2, x0=[0.0, 0.0])

@@ -1,0 +1,117 @@
+"""Malformed scenario files give one-line errors naming the file, the field and the rule."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+from conftest import BASE_P1
+
+import dynsurf as ds
+from dynsurf.scenarios.loader import load
+
+BASE_TOML = """
+[scenario]
+name = "bad"
+
+[simulation]
+t_final = 1.0
+dt = 1e-3
+
+[plant]
+type = "spring_mass_damper"
+m = 1.0
+c = 2.0
+k = 3.0
+
+[actuator]
+type = "saturation"
+v_max = 14.0
+
+[reference]
+type = "sinusoids"
+terms = [{ amplitude = 1.0, omega = 1.0 }]
+
+[controller]
+type = "chen2016"
+k = [10.0, 8.0]
+lambda = 1.0
+tau = [0.01]
+delta = 0.5
+sigma = 0.01
+Gamma = 5.0
+varpi = 1.0
+r = [1.0, 5.0, 5.0, -0.1]
+"""
+
+CASES = [
+    ("dt = 1e-3", "dt = -1e-3", "simulation.dt", "greater than 0"),
+    ("dt = 1e-3", "dt = 0.0", "simulation.dt", "greater than 0"),
+    ("v_max = 14.0", "v_max = -2.0", "actuator.v_max", "greater than 0"),
+    ("tau = [0.01]", "tau = [0.0]", "controller.tau[0]", "greater than 0"),
+    ("tau = [0.01]", "tau = [0.01, 0.01]", "tau must hold", "1 values"),
+    ("k = [10.0, 8.0]", "k = [10.0, 8.0, 3.0]", "controller", "order 2"),
+    ("m = 1.0", "m = nan", "plant.m", "finite"),
+    ("m = 1.0", 'm = "heavy"', "plant.m", "number"),
+    ("m = 1.0\n", "", "plant.m", "missing required key"),
+    ("c = 2.0", "c = 2.0\nmass = 3.0", "plant.mass", "unknown key"),
+    ('type = "spring_mass_damper"', 'type = "spring"', "plant", "spring_mass_damper"),
+    ("t_final = 1.0", "t_final = inf", "simulation.t_final", "finite"),
+    ("lambda = 1.0", "lambda = -1.0", "controller.lambda", "greater than or equal to 0"),
+    ("r = [1.0, 5.0, 5.0, -0.1]", "r = [1.0, 5.0, 0.0, -0.1]", "controller.r", "r3"),
+    ("dt = 1e-3", "dt = 1e-3\ntiming = \"sampled\"", "simulation", "Ts is required"),
+    ("terms = [{ amplitude = 1.0, omega = 1.0 }]", "terms = [{ amplitude = 1.0 }]",
+     "reference.terms[0]", "omega"),
+    ("r = [1.0, 5.0, 5.0, -0.1]", "r = [1.0, 5.0, 5.0, -0.1]\nnn_inputs = [\"z7\"]",
+     "controller.nn_inputs", "does not exist"),
+    ("lambda = 1.0", "lambda = { value = 1.0, tag = \"guess\" }", "controller.lambda", "tag"),
+]
+
+
+@pytest.mark.parametrize(("old", "new", "field", "rule"), CASES)
+def test_malformed_file_is_one_line_error(tmp_path, old, new, field, rule):
+    assert old in BASE_TOML
+    path = tmp_path / "bad.toml"
+    path.write_text(BASE_TOML.replace(old, new, 1))
+    with pytest.raises(ds.ScenarioError) as info:
+        load(path)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith(str(path)), msg
+    assert field in msg, msg
+    assert rule in msg, msg
+
+
+def test_the_unmodified_base_file_is_valid(tmp_path):
+    path = tmp_path / "good.toml"
+    path.write_text(BASE_TOML)
+    sc = load(path)
+    assert sc.plant.m == 1.0 and sc.controller.lambda_ == 1.0
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text("[plant\nm = 1")
+    with pytest.raises(ds.ScenarioError, match="not valid TOML"):
+        load(path)
+    with pytest.raises(ds.ScenarioError, match="no such file or built-in scenario"):
+        load(tmp_path / "nope.toml")
+
+
+def test_overrides_are_validated_and_named():
+    sc = ds.from_dict(copy.deepcopy(BASE_P1))
+    assert sc.with_(**{"controller.k[1]": 7.0}).controller.k == [4.0, 7.0]
+    with pytest.raises(ds.ScenarioError, match="controller.kk: unknown key"):
+        sc.with_(**{"controller.kk": 1.0})
+    with pytest.raises(ds.ScenarioError, match="controller.delta"):
+        sc.with_(**{"controller.delta": -1.0})
+    with pytest.raises(ds.ScenarioError, match="index out of range"):
+        sc.with_(**{"controller.k[5]": 1.0})
+
+
+def test_provenance_is_kept():
+    sc = ds.scenario("chen2016/smd-case1")
+    assert sc.provenance["plant.m"]["tag"] in ("inferred", "unknown")
+    assert sc.provenance["plant.m"]["note"]
+    again = sc.with_(**{"actuator.v_max": 10.0})
+    assert again.provenance == sc.provenance and again.actuator.v_max == 10.0
