@@ -7,10 +7,10 @@ import math
 
 import numpy as np
 import pytest
-from conftest import p1_dict
 from scipy.linalg import expm
 
 import dynsurf as ds
+from conftest import p1_dict
 from dynsurf.engine import dispatch
 from dynsurf.engine.layout import DIVERGED, IP_NW
 from dynsurf.engine.python_plant import PythonPlant

@@ -4,10 +4,10 @@ import json
 
 import numpy as np
 import pytest
-from conftest import p1_dict
 from scipy.io import loadmat
 
 import dynsurf as ds
+from conftest import p1_dict
 from dynsurf import metrics as M
 
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import copy
 
 import pytest
-from conftest import BASE_P1
 
 import dynsurf as ds
+from conftest import BASE_P1
 from dynsurf.scenarios.loader import load
 
 BASE_TOML = """
