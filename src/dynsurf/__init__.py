@@ -8,16 +8,20 @@ Examples
 >>> res.metrics()["IAE"]                                         # doctest: +SKIP
 """
 
-from dynsurf.engine.simulate import simulate
-from dynsurf.results.result import Result, SimulationStopped, Status
-from dynsurf.scenarios.loader import (
+from dynsurf._numba_cache import configure as _configure_cache
+
+_configure_cache()
+
+from dynsurf.engine.simulate import simulate  # noqa: E402
+from dynsurf.results.result import Result, SimulationStopped, Status  # noqa: E402
+from dynsurf.scenarios.loader import (  # noqa: E402
     ScenarioError,
     builtin_names,
     from_dict,
     load,
     with_overrides,
 )
-from dynsurf.scenarios.schema import Scenario
+from dynsurf.scenarios.schema import Scenario  # noqa: E402
 
 __version__ = "0.1.0"
 
