@@ -88,50 +88,69 @@ def cp_block(k: list[float], alpha: list[float], gamma: list[float], tau: list[f
 
 
 @njit(cache=True)
-def _nn(xc: np.ndarray, theta: np.ndarray, nn_off: np.ndarray, w0: int, i: int) -> float:
+def _nn(x: np.ndarray, wo: int, theta: np.ndarray, to: int, ip: np.ndarray, nno: int,
+        i: int) -> float:
     """Output ``ω̂_iᵀθ_i`` of the step-``i`` network (0-based ``i``; 0 without a network)."""
-    lo = nn_off[i]
-    hi = nn_off[i + 1]
+    lo = ip[nno + i]
+    hi = ip[nno + i + 1]
     if hi == lo:
         return 0.0
-    return linear_output(xc[w0 + lo : w0 + hi], theta[lo:hi])  # eq. 10: ω̂ᵀθ
+    return linear_output(x[wo + lo : wo + hi], theta[to + lo : to + hi])  # eq. 10: ω̂ᵀθ
 
 
 @njit(cache=True)
-def _weight_law(xc: np.ndarray, theta: np.ndarray, nn_off: np.ndarray, w0: int, i: int,
-                gain: float, gamma: float, leak: float, dxc: np.ndarray) -> None:
+def _weight_law(x: np.ndarray, wo: int, theta: np.ndarray, to: int, ip: np.ndarray, nno: int,
+                i: int, gain: float, gamma: float, leak: float, dx: np.ndarray,
+                dwo: int) -> None:
     """``dω̂_i/dt = γ_i[gain·θ_i − δ_i ω̂_i]`` with ``gain = rσ_1 + τη_1`` or ``σ_i + τη_i``."""
-    for q in range(nn_off[i], nn_off[i + 1]):
-        dxc[w0 + q] = gamma * (gain * theta[q] - leak * xc[w0 + q])  # eqs. 24, 34, 44
+    for q in range(ip[nno + i], ip[nno + i + 1]):
+        dx[dwo + q] = gamma * (gain * theta[to + q] - leak * x[wo + q])  # eqs. 24, 34, 44
 
 
 @njit(cache=True)
-def liu_law(n: int, x: np.ndarray, g: np.ndarray, d: np.ndarray, z1: float, r: float, h: float,
-            xc: np.ndarray, theta: np.ndarray, nn_off: np.ndarray, cp: np.ndarray,
-            variant: int, literal: bool, sign19: float, sign39: float, init: bool,
-            xhat1_from_z: bool, eta0: float, dxc: np.ndarray, aux: np.ndarray) -> int:
+def liu_law(n: int, x: np.ndarray, xo: int, co: int, g: np.ndarray, d: np.ndarray, go: int,
+            z1: float, r: float, h: float, theta: np.ndarray, to: int, ip: np.ndarray, nno: int,
+            p: np.ndarray, cpo: int, variant: int, literal: bool, sign19: float, sign39: float,
+            init: bool, xhat1_from_z: bool, eta0: float, dx: np.ndarray, dco: int,
+            aux: np.ndarray, ao: int) -> int:
     """Evaluate subsystem ``j``'s control ``v_j`` and controller-state derivatives.
+
+    Every array is read or written at an offset (no views are created: in the compiled loop a
+    view costs two atomic reference-count operations, which dominated the run time).
 
     Parameters
     ----------
     n : int
         Order ``n_j >= 2``.
-    x, g, d : ndarray
-        States ``x_{j,1..n}``, gains ``g_{j,1..n}`` and disturbances ``d_{j,1..n}`` at ``(t, x)``.
+    x : ndarray
+        Holds the states ``x_{j,1..n} = x[xo : xo + n]`` and the controller state
+        ``xc = x[co : co + xc_size]`` (module docstring).  In ``init`` mode the filters are set
+        to ``x^c_i(0) = x^d_i(0)`` as the recursion goes (eqs. 17, 27) and the models to
+        ``x̂_1(0) = z_1(0)`` (spec §3.7 item 4; ``x_1(0)`` if not ``xhat1_from_z``),
+        ``x̂_i(0) = x_i(0)`` and ``x̂_n(0) = x_n(0) − eta0``.
+    xo, co : int
+        Offsets of the plant states and of the controller state in ``x``.
+    g, d : ndarray
+        Gains ``g_{j,i} = g[go + i − 1]`` and disturbances ``d_{j,i} = d[go + i − 1]`` at
+        ``(t, x)``.
+    go : int
+        Offset of subsystem ``j`` in ``g`` and ``d``.
     z1, r, h : float
         Transformed error ``z_{j,1}`` (eq. 9), ``r_j`` (eq. 12), ``h_j`` (eq. 13); with PPC off
         ``e_j``, 1, ``ẏ_jd`` (spec §3.6).
-    xc : ndarray
-        Controller state (module docstring).  In ``init`` mode the filters are set to
-        ``x^c_i(0) = x^d_i(0)`` as the recursion goes (eqs. 17, 27) and the models to
-        ``x̂_1(0) = z_1(0)`` (spec §3.7 item 4; ``x_1(0)`` if not ``xhat1_from_z``),
-        ``x̂_i(0) = x_i(0)`` and ``x̂_n(0) = x_n(0) − eta0``.
     theta : ndarray
-        Basis vectors ``θ_{j,1..n}`` concatenated (``nn_off`` gives the slices).
-    nn_off : ndarray of int64
-        ``n + 1`` cumulative node counts; network ``i`` is ``theta[nn_off[i-1]:nn_off[i]]``.
-    cp : ndarray
-        Parameter block (module docstring).
+        Basis vectors ``θ_{j,1..n}`` concatenated from ``theta[to]`` on.
+    to : int
+        Offset of ``θ_{j,1}`` in ``theta``.
+    ip : ndarray of int64
+        ``ip[nno : nno + n + 1]`` are the cumulative node counts: network ``i`` is
+        ``theta[to + ip[nno + i − 1] : to + ip[nno + i]]``.
+    nno : int
+        Offset of the node counts in ``ip``.
+    p : ndarray
+        Parameter block ``cp`` at ``p[cpo : cpo + cp_size(n)]`` (module docstring).
+    cpo : int
+        Offset of ``cp`` in ``p``.
     variant : int
         :data:`PRINTED` or :data:`CORRECTED`.
     literal : bool
@@ -139,151 +158,165 @@ def liu_law(n: int, x: np.ndarray, g: np.ndarray, d: np.ndarray, z1: float, r: f
     sign19, sign39 : float
         ``±1``, module docstring.
     init : bool
-        Initialisation mode (see ``xc``).
+        Initialisation mode (see ``x``).
     xhat1_from_z : bool
         ``x̂_1(0) = z_1(0)`` (True) or ``x_1(0)`` (False).
     eta0 : float
         ``η_n(0)``, the initial last-step prediction error (the paper's ``x̂(0) = x(0)`` is 0).
-    dxc : ndarray
-        Receives ``d xc/dt`` (the corrected variant's ``g_n u`` term is added by
-        :func:`liu_law_input` once ``u`` is known).
+    dx : ndarray
+        Receives ``d xc/dt`` at ``dx[dco : dco + xc_size]`` (the corrected variant's ``g_n u``
+        term is added by :func:`liu_law_input` once ``u`` is known).
+    dco : int
+        Offset of the controller derivative in ``dx``.
     aux : ndarray
-        Receives the intermediate signals (module docstring).
+        Receives the intermediate signals at ``aux[ao : ao + aux_size(n)]`` (module docstring).
+    ao : int
+        Offset in ``aux``.
 
     Returns
     -------
     int
-        ``OK``, or ``SINGULAR`` when the literal law meets ``|η_n| <= η_tol`` (``aux[AUX_ETA_N]``
-        holds ``η_n``).
+        ``OK``, or ``SINGULAR`` when the literal law meets ``|η_n| <= η_tol``
+        (``aux[ao + AUX_ETA_N]`` holds ``η_n``).
     """
-    o_al = n
-    o_ga = 2 * n - 1
-    o_ta = 3 * n - 1
-    o_be = 4 * n - 1
-    o_le = 5 * n - 1
-    mu = cp[6 * n - 1]
-    c_bar = cp[6 * n]
-    eps_eta = cp[6 * n + 1]
-    eta_tol = cp[6 * n + 2]
-    o_a = n - 1
-    o_xh = 2 * n - 1
-    i_rho = 3 * n - 1
-    w0 = 3 * n
+    c = cpo
+    o_al = c + n
+    o_ga = c + 2 * n - 1
+    o_ta = c + 3 * n - 1
+    o_be = c + 4 * n - 1
+    o_le = c + 5 * n - 1
+    mu = p[c + 6 * n - 1]
+    c_bar = p[c + 6 * n]
+    eps_eta = p[c + 6 * n + 1]
+    eta_tol = p[c + 6 * n + 2]
+    o_a = co + n - 1  # a_1 in x
+    o_xh = co + 2 * n - 1  # x̂_1 in x
+    i_rho = co + 3 * n - 1
+    wo = co + 3 * n  # first weight in x
+    d_a = dco + n - 1
+    d_xh = dco + 2 * n - 1
+    d_w = dco + 3 * n
+    g1 = g[go]
     # ---------------------------------------------------------------- Step j.1 (eqs. 15-24)
-    s1 = z1  # eq. 15: s_{j,1} = z_{j,1}
-    nn1 = _nn(xc, theta, nn_off, w0, 0)
-    xd = (-cp[0] * s1 / r - nn1 + h) / g[0]  # eq. 16
-    b = AUX_STEP
+    s1 = z1  # spec §3.5 step j.1: s_{j,1} = z_{j,1}
+    nn1 = _nn(x, wo, theta, to, ip, nno, 0)
+    xd = (-p[c] * s1 / r - nn1 + h) / g1  # eq. 16
+    b = ao + AUX_STEP
     aux[b + A_S] = s1
     aux[b + A_NN] = nn1
     aux[b + A_XD] = 0.0
     aux[b + A_XCDOT] = 0.0
-    # ------------------------------------------ filters and surfaces of steps 2..n (eqs. 17, 25-27)
+    # ----------------------------------- filters and surfaces of steps 2..n (eqs. 17, 26-27)
     for i in range(1, n):  # 0-based step index i ↔ paper step i+1
-        b = AUX_STEP + AUX_STRIDE * i
+        b = ao + AUX_STEP + AUX_STRIDE * i
         if init:
-            xc[i - 1] = xd  # eqs. 17, 27: x^c(0) = x^d(0)
-        xcdot = (xd - xc[i - 1]) / cp[o_al + i - 1]  # eqs. 17, 27: α ẋ^c + x^c = x^d
-        dxc[i - 1] = xcdot
+            x[co + i - 1] = xd  # eqs. 17, 27: x^c(0) = x^d(0)
+        xcdot = (xd - x[co + i - 1]) / p[o_al + i - 1]  # eqs. 17, 27: α ẋ^c + x^c = x^d
+        dx[dco + i - 1] = xcdot
         aux[b + A_XD] = xd
         aux[b + A_XCDOT] = xcdot
-        s_i = x[i] - xc[i - 1]  # eqs. 25, 35: s_{j,i} = x_{j,i} − x^c_{j,i}
+        s_i = x[xo + i] - x[co + i - 1]  # spec §3.5 steps j.i, j.n: s_{j,i} = x_{j,i} − x^c_{j,i}
         aux[b + A_S] = s_i
-        nn_i = _nn(xc, theta, nn_off, w0, i)
+        nn_i = _nn(x, wo, theta, to, ip, nno, i)
         aux[b + A_NN] = nn_i
         if i < n - 1:
-            xd = (-cp[i] * s_i - nn_i + xcdot) / g[i]  # eq. 26
+            xd = (-p[c + i] * s_i - nn_i + xcdot) / g[go + i]  # eq. 26
     # ------------------------------------------------ models: initial values (spec §3.7 item 4)
     if init:
-        xc[o_xh] = z1 if xhat1_from_z else x[0]  # eq. 22 initial value
+        x[o_xh] = z1 if xhat1_from_z else x[xo]  # eq. 22 initial value
         for i in range(1, n):
-            xc[o_xh + i] = x[i]  # eqs. 32, 42: x̂(0) = x(0)
-        xc[o_xh + n - 1] = x[n - 1] - eta0
-    # ----------------------------------------- compensated and prediction errors (eqs. 20, 21, ...)
+            x[o_xh + i] = x[xo + i]  # eqs. 32, 42: x̂(0) = x(0)
+        x[o_xh + n - 1] = x[xo + n - 1] - eta0
+    # ------------------------ compensated and prediction errors (eqs. 20-21, 30-31, 40-41)
     for i in range(n):
-        b = AUX_STEP + AUX_STRIDE * i
-        aux[b + A_SIGMA] = aux[b + A_S] - xc[o_a + i]  # eqs. 20, 30, 40: σ = s − a
+        b = ao + AUX_STEP + AUX_STRIDE * i
+        aux[b + A_SIGMA] = aux[b + A_S] - x[o_a + i]  # eqs. 20, 30, 40: σ = s − a
         if i == 0:
-            aux[b + A_ETA] = z1 - xc[o_xh]  # eq. 21: η_{j,1} = z_{j,1} − x̂_{j,1}
+            aux[b + A_ETA] = z1 - x[o_xh]  # eq. 21: η_{j,1} = z_{j,1} − x̂_{j,1}
         else:
-            aux[b + A_ETA] = x[i] - xc[o_xh + i]  # eqs. 31, 41: η = x − x̂
-    sig1 = aux[AUX_STEP + A_SIGMA]
-    eta1 = aux[AUX_STEP + A_ETA]
-    bn = AUX_STEP + AUX_STRIDE * (n - 1)
+            aux[b + A_ETA] = x[xo + i] - x[o_xh + i]  # eqs. 31, 41: η = x − x̂
+    sig1 = aux[ao + AUX_STEP + A_SIGMA]
+    eta1 = aux[ao + AUX_STEP + A_ETA]
+    bn = ao + AUX_STEP + AUX_STRIDE * (n - 1)
     s_n = aux[bn + A_S]
     sig_n = aux[bn + A_SIGMA]
     eta_n = aux[bn + A_ETA]
     nn_n = aux[bn + A_NN]
     xcdot_n = aux[bn + A_XCDOT]
-    aux[AUX_ETA_N] = eta_n
+    aux[ao + AUX_ETA_N] = eta_n
     # ------------------------------------------------------------ compensating signals a_i
-    b2 = AUX_STEP + AUX_STRIDE
+    b2 = ao + AUX_STEP + AUX_STRIDE
     # eq. 19: ȧ_1 = −k_1 z_1 + r g_1 a_2 ± 2r²σ_1 + r g_1 (x^c_2 − x^d_2)
-    dxc[o_a] = (-cp[0] * z1 + r * g[0] * xc[o_a + 1] + sign19 * 2.0 * r * r * sig1
-                + r * g[0] * (xc[0] - aux[b2 + A_XD]))
+    dx[d_a] = (-p[c] * z1 + r * g1 * x[o_a + 1] + sign19 * 2.0 * r * r * sig1
+               + r * g1 * (x[co] - aux[b2 + A_XD]))
     for i in range(1, n - 1):
-        bi1 = AUX_STEP + AUX_STRIDE * (i + 1)
+        bi1 = ao + AUX_STEP + AUX_STRIDE * (i + 1)
+        gi = g[go + i]
         # eq. 29: ȧ_i = −k_i a_i + g_i a_{i+1} + g_i (x^c_{i+1} − x^d_{i+1})
-        dxc[o_a + i] = (-cp[i] * xc[o_a + i] + g[i] * xc[o_a + i + 1]
-                        + g[i] * (xc[i] - aux[bi1 + A_XD]))
+        dx[d_a + i] = (-p[c + i] * x[o_a + i] + gi * x[o_a + i + 1]
+                       + gi * (x[co + i] - aux[bi1 + A_XD]))
     if variant == PRINTED:
-        dxc[o_a + n - 1] = nn_n - xcdot_n + sign39 * cp[n - 1] * sig_n  # eq. 39
+        dx[d_a + n - 1] = nn_n - xcdot_n + sign39 * p[c + n - 1] * sig_n  # eq. 39
     else:
-        dxc[o_a + n - 1] = 0.0  # spec §3.9: no compensating signal in the last step
+        dx[d_a + n - 1] = 0.0  # spec §3.9: no compensating signal in the last step
     # ------------------------------------------------------- serial-parallel models x̂_i
     # eq. 22: dx̂_1/dt = r ω̂_1ᵀθ_1 + r g_1 x_2 + β_1 η_1 + r d_1
-    dxc[o_xh] = r * nn1 + r * g[0] * x[1] + cp[o_be] * eta1 + r * d[0]
+    dx[d_xh] = r * nn1 + r * g1 * x[xo + 1] + p[o_be] * eta1 + r * d[go]
     for i in range(1, n - 1):
-        bi = AUX_STEP + AUX_STRIDE * i
+        bi = ao + AUX_STEP + AUX_STRIDE * i
         # eq. 32: dx̂_i/dt = ω̂_iᵀθ_i + g_i x_{i+1} + β_i η_i + d_i
-        dxc[o_xh + i] = aux[bi + A_NN] + g[i] * x[i + 1] + cp[o_be + i] * aux[bi + A_ETA] + d[i]
+        dx[d_xh + i] = (aux[bi + A_NN] + g[go + i] * x[xo + i + 1] + p[o_be + i] * aux[bi + A_ETA]
+                        + d[go + i])
     # eq. 42: dx̂_n/dt = ω̂_nᵀθ_n + β_n η_n + d_n   (+ g_n u, corrected: liu_law_input)
-    dxc[o_xh + n - 1] = nn_n + cp[o_be + n - 1] * eta_n + d[n - 1]
+    dx[d_xh + n - 1] = nn_n + p[o_be + n - 1] * eta_n + d[go + n - 1]
     # -------------------------------------------------------------------- weight laws
     # eq. 24: dω̂_1/dt = γ_1[(r σ_1 + τ_1 η_1) θ_1 − δ_1 ω̂_1]
-    _weight_law(xc, theta, nn_off, w0, 0, r * sig1 + cp[o_ta] * eta1, cp[o_ga], cp[o_le], dxc)
+    _weight_law(x, wo, theta, to, ip, nno, 0, r * sig1 + p[o_ta] * eta1, p[o_ga], p[o_le], dx,
+                d_w)
     for i in range(1, n):
-        bi = AUX_STEP + AUX_STRIDE * i
+        bi = ao + AUX_STEP + AUX_STRIDE * i
         # eqs. 34, 44: dω̂_i/dt = γ_i[(σ_i + τ_i η_i) θ_i − δ_i ω̂_i]
-        _weight_law(xc, theta, nn_off, w0, i, aux[bi + A_SIGMA] + cp[o_ta + i] * aux[bi + A_ETA],
-                    cp[o_ga + i], cp[o_le + i], dxc)
+        _weight_law(x, wo, theta, to, ip, nno, i,
+                    aux[bi + A_SIGMA] + p[o_ta + i] * aux[bi + A_ETA], p[o_ga + i], p[o_le + i],
+                    dx, d_w)
     # ------------------------------------------------------------------------ ρ̂ law
-    tau_n = cp[o_ta + n - 1]
-    gn = g[n - 1]
-    rho_hat = xc[i_rho]
+    tau_n = p[o_ta + n - 1]
+    gn = g[go + n - 1]
+    rho_hat = x[i_rho]
     # eq. 45: dρ̂/dt = μ[σ_n g_n c̄ + τ_n η_n g_n c̄ − ρ̂]
-    dxc[i_rho] = mu * (sig_n * gn * c_bar + tau_n * eta_n * gn * c_bar - rho_hat)
+    dx[dco + 3 * n - 1] = mu * (sig_n * gn * c_bar + tau_n * eta_n * gn * c_bar - rho_hat)
     # ---------------------------------------------------------------------- control v_j
-    aux[AUX_GUARD] = 0.0
+    aux[ao + AUX_GUARD] = 0.0
     if variant == PRINTED:
         if literal:
             if not abs(eta_n) > eta_tol:
-                aux[AUX_TERM] = np.nan
-                aux[AUX_V] = np.nan
+                aux[ao + AUX_TERM] = np.nan
+                aux[ao + AUX_V] = np.nan
                 return SINGULAR
             term = sig_n * sig_n / (tau_n * eta_n)  # eq. 38, literal
         else:
             term = sig_n * sig_n * eta_n / (tau_n * (eta_n * eta_n + eps_eta))  # spec §3.7 item 1
             if eta_n * eta_n < eps_eta:
-                aux[AUX_GUARD] = 1.0
+                aux[ao + AUX_GUARD] = 1.0
     else:
         if n == 2:
-            cross = r * g[0] * s1  # spec §3.9: r_j g_{j,1} z_{j,1}
+            cross = r * g1 * s1  # spec §3.9: r_j g_{j,1} z_{j,1}
         else:
-            cross = g[n - 2] * aux[AUX_STEP + AUX_STRIDE * (n - 2) + A_S]  # g_{n−1} s_{n−1}
-        term = (-cp[n - 1] * s_n - nn_n + xcdot_n - cross) / (gn * c_bar)  # spec §3.9
-    aux[AUX_TERM] = term
+            cross = g[go + n - 2] * aux[ao + AUX_STEP + AUX_STRIDE * (n - 2) + A_S]  # g s_{n−1}
+        term = (-p[c + n - 1] * s_n - nn_n + xcdot_n - cross) / (gn * c_bar)  # spec §3.9
+    aux[ao + AUX_TERM] = term
     v = -rho_hat + term  # eq. 38 / spec §3.9
-    aux[AUX_V] = v
+    aux[ao + AUX_V] = v
     return OK
 
 
 @njit(cache=True)
-def liu_law_input(n: int, g: np.ndarray, u: float, variant: int, dxc: np.ndarray) -> None:
+def liu_law_input(n: int, g: np.ndarray, go: int, u: float, variant: int, dx: np.ndarray,
+                  dco: int) -> None:
     """Add the input term of the corrected last-step model once ``u_j`` is known.
 
     Spec §3.9: ``dx̂_n/dt = ω̂_nᵀθ_n + g_n u + β_n η_n + d_n``; the printed eq. 42 has no input
     term, so nothing is added for :data:`PRINTED`.
     """
     if variant == CORRECTED:
-        dxc[2 * n - 1 + n - 1] += g[n - 1] * u  # spec §3.9: + g_{j,n} u_j
+        dx[dco + 2 * n - 1 + n - 1] += g[go + n - 1] * u  # spec §3.9: + g_{j,n} u_j

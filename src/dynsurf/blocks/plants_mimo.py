@@ -80,9 +80,8 @@ def _factor(fn: int, arg: float) -> float:
 
 @njit(cache=True)
 def _terms_value(pp: np.ndarray, base: int, lo: int, hi: int, t: float, x: np.ndarray,
-                 u: np.ndarray) -> float:
-    """Sum of the terms stored in ``pp[base + lo : base + hi]``."""
-    nx = x.size
+                 u: np.ndarray, nx: int) -> float:
+    """Sum of the terms stored in ``pp[base + lo : base + hi]`` (``nx`` plant states)."""
     total = 0.0
     k = base + lo
     end = base + hi
@@ -132,7 +131,8 @@ def mimo_gd(kind: int, t: float, x: np.ndarray, pp: np.ndarray, g: np.ndarray,
     t : float
         Time.
     x : ndarray
-        Plant state (all subsystems).
+        Plant state (all subsystems) in ``x[0 : nx]``; a longer array (the closed-loop state)
+        may be passed.
     pp : ndarray
         Parameter block (module docstring).
     g, d : ndarray
@@ -152,9 +152,9 @@ def mimo_gd(kind: int, t: float, x: np.ndarray, pp: np.ndarray, g: np.ndarray,
     # g and d never reference u (pack_terms refuses it), so x stands in for the u argument
     for k in range(nx):
         g[k] = _terms_value(pp, base, int(pp[tab + nx + k]), int(pp[tab + nx + k + 1]), t, x,
-                            x)  # eq. 1: g_{j,i}
+                            x, nx)  # eq. 1: g_{j,i}
         d[k] = _terms_value(pp, base, int(pp[tab + 2 * nx + k]), int(pp[tab + 2 * nx + k + 1]),
-                            t, x, x)  # eq. 1: d_{j,i}
+                            t, x, x, nx)  # eq. 1: d_{j,i}
 
 
 @njit(cache=True)
@@ -180,7 +180,7 @@ def mimo_f(kind: int, t: float, x: np.ndarray, u: np.ndarray, pp: np.ndarray,
     tab = 1 + m
     base = tab + 3 * nx + 1
     for k in range(nx):
-        f[k] = _terms_value(pp, base, int(pp[tab + k]), int(pp[tab + k + 1]), t, x, u)
+        f[k] = _terms_value(pp, base, int(pp[tab + k]), int(pp[tab + k + 1]), t, x, u, nx)
 
 
 @njit(cache=True)
@@ -195,7 +195,7 @@ def mimo_deriv(kind: int, t: float, x: np.ndarray, u: np.ndarray, pp: np.ndarray
     t : float
         Time.
     x : ndarray
-        Plant state.
+        Plant state in ``x[0 : nx]`` (a longer array may be passed).
     u : ndarray
         Hysteresis outputs ``u_1..u_m``.
     pp : ndarray
@@ -205,7 +205,7 @@ def mimo_deriv(kind: int, t: float, x: np.ndarray, u: np.ndarray, pp: np.ndarray
     f : ndarray
         Work array of size ``nx``; receives ``f(t, x, u)``.
     dx : ndarray
-        Receives the derivative.
+        Receives the derivative in ``dx[0 : nx]``.
     """
     mimo_f(kind, t, x, u, pp, f)
     m = int(pp[0])

@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from dynsurf.engine.layout import FAMILY_CHEN2016, IP_FAMILY
+from dynsurf.engine.layout import FAMILY_CHEN2016, FAMILY_LIU2016, IP_FAMILY
 from dynsurf.loops import chen2016 as chen
+from dynsurf.loops import liu2016 as liu
 
 
 @njit(cache=True)
@@ -23,6 +24,8 @@ def fam_init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarr
     f = ip[IP_FAMILY]
     if f == FAMILY_CHEN2016:
         return chen.init(t, x, m, p, ip, w, info)
+    elif f == FAMILY_LIU2016:
+        return liu.init(t, x, m, p, ip, w, info)
     return chen.init(t, x, m, p, ip, w, info)
 
 
@@ -33,6 +36,8 @@ def fam_rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     f = ip[IP_FAMILY]
     if f == FAMILY_CHEN2016:
         return chen.rhs(t, x, m, p, ip, dx, w, use_held, info)
+    elif f == FAMILY_LIU2016:
+        return liu.rhs(t, x, m, p, ip, dx, w, use_held, info)
     return chen.rhs(t, x, m, p, ip, dx, w, use_held, info)
 
 
@@ -43,6 +48,8 @@ def fam_control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.nd
     f = ip[IP_FAMILY]
     if f == FAMILY_CHEN2016:
         return chen.control(t, x, m, p, ip, w, info)
+    elif f == FAMILY_LIU2016:
+        return liu.control(t, x, m, p, ip, w, info)
     return chen.control(t, x, m, p, ip, w, info)
 
 
@@ -53,6 +60,8 @@ def fam_step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.n
     f = ip[IP_FAMILY]
     if f == FAMILY_CHEN2016:
         return chen.step_end(t, x, m, p, ip, w, use_held, info)
+    elif f == FAMILY_LIU2016:
+        return liu.step_end(t, x, m, p, ip, w, use_held, info)
     return chen.step_end(t, x, m, p, ip, w, use_held, info)
 
 
@@ -63,4 +72,6 @@ def fam_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.nd
     f = ip[IP_FAMILY]
     if f == FAMILY_CHEN2016:
         return chen.signals(t, x, m, p, ip, sig, w, use_held, info)
+    elif f == FAMILY_LIU2016:
+        return liu.signals(t, x, m, p, ip, sig, w, use_held, info)
     return chen.signals(t, x, m, p, ip, sig, w, use_held, info)

@@ -32,6 +32,13 @@ def pack(sc: Scenario, plant: Any = None) -> Packed:
                              f"scenario's controller expects {sc.plant.order}")
         override = plant.block() if plant is not None else None
         return pack_chen2016(sc, override)
+    if sc.controller.type == "liu2016":
+        from dynsurf.loops.liu2016_pack import pack_liu2016
+
+        if plant is not None:
+            raise ValueError("plant: a Python plant is not supported by controller.type "
+                             "'liu2016'; use plant.type 'coupled_mimo'")
+        return pack_liu2016(sc)
     raise ValueError(f"controller.type {sc.controller.type!r} has no closed-loop family")
 
 

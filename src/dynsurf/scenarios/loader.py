@@ -58,7 +58,8 @@ def _loc(loc: tuple[Any, ...]) -> str:
         elif part in {"spring_mass_damper", "flexible_joint", "canonical_linear", "sinusoids",
                       "step", "piecewise_linear", "chen2016_trapezoid", "saturation",
                       "smooth_saturation", "none", "backlash_hysteresis", "chen2016",
-                      "liu2016", "liu2016_mimo", "python"} or str(part).startswith("function-"):
+                      "liu2016", "liu2016_mimo", "python", "liu2016_eq60",
+                      "coupled_mimo"} or str(part).startswith("function-"):
             continue  # discriminator tags pydantic adds to the location
         else:
             out += f".{part}" if out else str(part)

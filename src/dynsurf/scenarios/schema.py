@@ -208,8 +208,129 @@ class PythonPlantSpec(_Strict):
     description: str = ""
 
 
+# ----------------------------------------------------------------------------- MIMO plants
+class MimoFactor(_Strict):
+    """One factor ``fn(w·var + phase) ** power`` of a coupled-plant term (P2 eq. 1)."""
+
+    var: str = Field(description="t, x<j>_<i> or u<j> (1-based)")
+    fn: Literal["id", "sin", "cos", "tanh", "exp", "abs"] = "id"
+    w: FiniteFloat = 1.0
+    phase: FiniteFloat = 0.0
+    power: Annotated[int, Field(ge=1, le=16)] = 1
+
+
+class MimoTerm(_Strict):
+    """``coef · Π factors`` (no factors: the constant ``coef``)."""
+
+    coef: FiniteFloat
+    factors: list[MimoFactor] = Field(default_factory=list)
+
+
+def _terms(spec: list[MimoTerm]) -> list[tuple[float, list[tuple[str, str, float, float, int]]]]:
+    return [(t.coef, [(f.fn, f.var, f.w, f.phase, f.power) for f in t.factors]) for t in spec]
+
+
+class MimoSubsystemPlant(_Strict):
+    """Subsystem ``j`` of a coupled MIMO plant: ``ẋ_{j,i} = f + d + g·(x_{j,i+1} or u_j)``."""
+
+    x0: Annotated[list[FiniteFloat], Field(min_length=1, max_length=9)]
+    f: list[list[MimoTerm]] | None = Field(None, description="one term list per state; "
+                                           "default 0")
+    g: list[FiniteFloat | list[MimoTerm]] | None = Field(None, description="one constant or "
+                                                         "term list per state; default 1")
+    d: list[list[MimoTerm]] | None = Field(None, description="one term list per state; "
+                                           "default 0")
+
+    @model_validator(mode="after")
+    def _check(self) -> MimoSubsystemPlant:
+        n = len(self.x0)
+        for name in ("f", "g", "d"):
+            val = getattr(self, name)
+            if val is not None and len(val) != n:
+                raise ValueError(f"{name} needs one entry per state (order {n} = len(x0), got "
+                                 f"{len(val)})")
+        for i, gi in enumerate(self.g or []):
+            if isinstance(gi, float | int) and not gi > 0:
+                raise ValueError(f"g[{i}] must be > 0 (P2's gains are positive, got {gi})")
+        return self
+
+    @property
+    def order(self) -> int:
+        return len(self.x0)
+
+    def term_lists(self) -> tuple[list[Any], list[Any], list[Any]]:
+        """``(f, g, d)`` as term tuples for :func:`dynsurf.blocks.plants_mimo.pack_terms`."""
+        n = self.order
+        f = [_terms(t) for t in self.f] if self.f is not None else [[] for _ in range(n)]
+        d = [_terms(t) for t in self.d] if self.d is not None else [[] for _ in range(n)]
+        g = ([[(float(gi), [])] if isinstance(gi, float | int) else _terms(gi) for gi in self.g]
+             if self.g is not None else [[(1.0, [])] for _ in range(n)])
+        return f, g, d
+
+
+class CoupledMimoPlant(_Strict):
+    """MIMO plant of P2 eq. 1 with arbitrary coupling given as sums of products of terms."""
+
+    type: Literal["coupled_mimo"]
+    subsystems: Annotated[list[MimoSubsystemPlant], Field(min_length=1, max_length=9)]
+
+    @model_validator(mode="after")
+    def _check(self) -> CoupledMimoPlant:
+        self.block()  # raises ValueError naming the bad variable / function
+        return self
+
+    @property
+    def orders(self) -> list[int]:
+        return [s.order for s in self.subsystems]
+
+    @property
+    def x0(self) -> list[float]:
+        return [v for s in self.subsystems for v in s.x0]
+
+    def block(self) -> Any:
+        """The compiled plant's parameter block."""
+        from dynsurf.blocks.plants_mimo import pack_terms
+
+        f: list[Any] = []
+        g: list[Any] = []
+        d: list[Any] = []
+        for s in self.subsystems:
+            fs, gs, ds = s.term_lists()
+            f += fs
+            g += gs
+            d += ds
+        return pack_terms(self.orders, f, g, d)
+
+
+class Liu2016Eq60Plant(_Strict):
+    """The 3-subsystem simulation plant of P2 eq. 60 (spec §3.6); defaults as printed."""
+
+    type: Literal["liu2016_eq60"]
+    x0: Annotated[list[Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]],
+                  Field(min_length=3, max_length=3)] = [[1.0, -1.0], [0.5, -0.5], [0.5, 1.0]]
+    coefficients: Annotated[list[FiniteFloat], Field(min_length=10, max_length=10)] = [
+        20.0, 8.0, 8.0, 20.0, 10.6, 5.3, 5.3, 20.0, 5.3, 5.3]
+    g: Annotated[list[Annotated[list[PosFloat], Field(min_length=2, max_length=2)]],
+                 Field(min_length=3, max_length=3)] = [[1.0, 1.0], [1.0, 0.7], [1.0, 1.2]]
+    d: Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)] = [0.1, 0.5, 0.5]
+
+    @property
+    def orders(self) -> list[int]:
+        return [2, 2, 2]
+
+    def block(self) -> Any:
+        """The compiled plant's parameter block."""
+        from dynsurf.blocks.plants_mimo import eq60_block
+
+        return eq60_block(self.coefficients, self.g, self.d)
+
+
+MIMO_PLANTS = (CoupledMimoPlant, Liu2016Eq60Plant)
+
+
 PlantSpec = Annotated[
-    SpringMassDamper | FlexibleJoint | CanonicalLinear | PythonPlantSpec,
+    SpringMassDamper | FlexibleJoint | CanonicalLinear | PythonPlantSpec | CoupledMimoPlant
+    | Liu2016Eq60Plant,
     Field(discriminator="type"),
 ]
 
@@ -260,7 +381,126 @@ class Chen2016Controller(_Strict):
         return len(self.k)
 
 
-ControllerSpec = Annotated[Chen2016Controller, Field(discriminator="type")]
+class Liu2016PPC(_Strict):
+    """Prescribed performance of one subsystem (P2 eqs. 4-6): ``ς_0, ς_∞, l, δ``."""
+
+    rho0: PosFloat
+    rho_inf: PosFloat
+    l: PosFloat
+    delta: FiniteFloat
+
+    @model_validator(mode="after")
+    def _check(self) -> Liu2016PPC:
+        from dynsurf.blocks.performance import validate_ppc
+
+        validate_ppc(self.rho0, self.rho_inf, self.l, self.delta)
+        return self
+
+
+class Liu2016Network(_Strict):
+    """A Gaussian RBF network ``ω̂_{j,i}ᵀθ_{j,i}`` of step ``i`` (spec §3.4, §3.6)."""
+
+    step: Annotated[int, Field(ge=1, le=9)]
+    inputs: Annotated[list[str], Field(min_length=1)]
+    layout: Literal["diagonal", "tensor"] = "diagonal"
+    n_nodes: Annotated[int, Field(ge=1)] | None = None
+    per_dim: Annotated[int, Field(ge=1)] | list[Annotated[int, Field(ge=1)]] | None = None
+    lo: FiniteFloat | list[FiniteFloat]
+    hi: FiniteFloat | list[FiniteFloat]
+    width: PosFloat
+    two_sigma_sq: bool = False
+    W0: FiniteFloat | list[FiniteFloat] = 0.0
+
+    def centres(self) -> Any:
+        """Centres, shape ``(n_nodes, len(inputs))`` (:func:`dynsurf.blocks.rbf.make_centres`)."""
+        from dynsurf.blocks.rbf import make_centres
+
+        dim = len(self.inputs)
+        lo = self.lo if isinstance(self.lo, list) else [self.lo] * dim
+        hi = self.hi if isinstance(self.hi, list) else [self.hi] * dim
+        return make_centres(self.layout, lo, hi, self.n_nodes, self.per_dim)
+
+    @model_validator(mode="after")
+    def _check(self) -> Liu2016Network:
+        dim = len(self.inputs)
+        for name in ("lo", "hi"):
+            val = getattr(self, name)
+            if isinstance(val, list) and len(val) != dim:
+                raise ValueError(f"{name} needs one value per input ({dim}, got {len(val)})")
+        nodes = self.centres().shape[0]
+        if isinstance(self.W0, list) and len(self.W0) != nodes:
+            raise ValueError(f"W0 needs one value per node ({nodes}, got {len(self.W0)})")
+        return self
+
+
+class Liu2016Subsystem(_Strict):
+    """Controller parameters of subsystem ``j`` (P2 eqs. 15-45; spec §3.5, §3.6)."""
+
+    k: Annotated[list[PosFloat], Field(min_length=2, max_length=9)]
+    alpha: Annotated[list[PosFloat], Field(min_length=1, max_length=8)]
+    gamma: PosFloat | list[PosFloat]
+    tau: PosFloat | list[PosFloat]
+    beta: NonNegFloat | list[NonNegFloat]
+    leakage: NonNegFloat | list[NonNegFloat]
+    mu: PosFloat
+    rho_hat0: FiniteFloat = 0.0
+    c_bar: PosFloat | None = Field(None, description="upper bound of c_j; default actuator c")
+    eta0: FiniteFloat = Field(0.0, description="η_{j,n}(0) = x_n(0) − x̂_n(0); paper: 0")
+    ppc: Liu2016PPC
+    networks: list[Liu2016Network] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _check(self) -> Liu2016Subsystem:
+        n = self.order
+        if len(self.alpha) != n - 1:
+            raise ValueError(f"alpha must hold α_2..α_n: {n - 1} values for order {n} = len(k) "
+                             f"(got {len(self.alpha)})")
+        for name in ("gamma", "tau", "beta", "leakage"):
+            val = getattr(self, name)
+            if isinstance(val, list) and len(val) != n:
+                raise ValueError(f"{name} needs one value per step ({n}) or a scalar (got "
+                                 f"{len(val)})")
+        steps = [net.step for net in self.networks]
+        for s_ in steps:
+            if s_ > n:
+                raise ValueError(f"networks: step {s_} does not exist for order {n}")
+        if len(set(steps)) != len(steps):
+            raise ValueError(f"networks: at most one network per step (got steps {steps})")
+        return self
+
+    @property
+    def order(self) -> int:
+        return len(self.k)
+
+    def per_step(self, name: str) -> list[float]:
+        """``gamma``, ``tau``, ``beta`` or ``leakage`` as one value per step."""
+        val = getattr(self, name)
+        return list(val) if isinstance(val, list) else [float(val)] * self.order
+
+
+class Liu2016Controller(_Strict):
+    """P2's prescribed-performance adaptive DSC with prediction errors (spec §3.5-§3.9)."""
+
+    type: Literal["liu2016"]
+    variant: Literal["printed", "corrected"] = "printed"
+    ppc: bool = True
+    law: Literal["regularised", "literal"] = "regularised"
+    eps_eta: PosFloat = 1e-4
+    eta_tol: NonNegFloat = 1e-12
+    sign_eq19: Literal["proof", "printed"] = "proof"
+    sign_eq39: Literal["proof", "printed"] = "proof"
+    step1_nn: bool = False
+    xhat1_init: Literal["z", "x"] = "z"
+    subsystems: Annotated[list[Liu2016Subsystem], Field(min_length=1, max_length=9)]
+
+    @property
+    def scheme(self) -> str:
+        """Variant label: ``liu2016``, ``liu2016-corrected``, each with ``-noppc`` if PPC off."""
+        name = "liu2016" if self.variant == "printed" else "liu2016-corrected"
+        return name if self.ppc else f"{name}-noppc"
+
+
+ControllerSpec = Annotated[Chen2016Controller | Liu2016Controller, Field(discriminator="type")]
 
 
 # ----------------------------------------------------------------------------- meta, study
@@ -279,7 +519,8 @@ class Scenario(_Strict):
     simulation: Simulation
     plant: PlantSpec
     actuator: ActuatorSpec
-    reference: ReferenceSpec
+    reference: ReferenceSpec | None = None
+    references: list[ReferenceSpec] | None = Field(None, description="one per MIMO subsystem")
     controller: ControllerSpec
     study: dict[str, Any] = Field(default_factory=dict)
     paper: dict[str, Any] = Field(default_factory=dict)
@@ -287,7 +528,20 @@ class Scenario(_Strict):
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
+        if isinstance(self.controller, Liu2016Controller):
+            return self._consistent_liu2016()
+        return self._consistent_chen2016()
+
+    def _consistent_chen2016(self) -> Scenario:
         c = self.controller
+        if isinstance(self.plant, MIMO_PLANTS):
+            raise ValueError(f"plant.type = {self.plant.type!r} is a MIMO plant; controller.type "
+                             "'chen2016' needs a SISO plant")
+        if self.reference is None:
+            raise ValueError("reference is required for controller.type 'chen2016'")
+        if self.references is not None:
+            raise ValueError("references (one per subsystem) is for MIMO scenarios; "
+                             "use reference")
         n = self.plant.order
         if c.order != n:
             raise ValueError(f"controller.k has {c.order} gains but the plant has order {n}")
@@ -305,6 +559,77 @@ class Scenario(_Strict):
             raise ValueError("actuator.type = 'backlash_hysteresis' needs a MIMO liu2016 "
                              "scenario, not a chen2016 controller")
         return self
+
+    def _consistent_liu2016(self) -> Scenario:
+        from dynsurf.blocks.hysteresis import validate_hysteresis
+        from dynsurf.blocks.plants_mimo import var_code
+
+        c = self.controller
+        if not isinstance(self.plant, MIMO_PLANTS):
+            raise ValueError(f"controller.type 'liu2016' needs a MIMO plant (plant.type "
+                             f"'liu2016_eq60' or 'coupled_mimo', got {self.plant.type!r})")
+        orders = self.plant.orders
+        m = len(orders)
+        if len(c.subsystems) != m:
+            raise ValueError(f"controller.subsystems has {len(c.subsystems)} entries but the "
+                             f"plant has {m} subsystems")
+        for j, (sub, n) in enumerate(zip(c.subsystems, orders, strict=True), start=1):
+            if sub.order != n:
+                raise ValueError(f"controller.subsystems[{j - 1}].k has {sub.order} gains but "
+                                 f"plant subsystem {j} has order {n}")
+            for net in sub.networks:
+                for name in net.inputs:
+                    try:
+                        code = var_code(name, orders)
+                    except ValueError as err:
+                        raise ValueError(f"controller.subsystems[{j - 1}].networks (step "
+                                         f"{net.step}).inputs: {err}") from None
+                    if code < 0:
+                        raise ValueError(f"controller.subsystems[{j - 1}].networks: input 't' "
+                                         "is not a network input; use x<j>_<i> or u<j>")
+                    if code >= sum(orders) and code - sum(orders) + 1 >= j:
+                        raise ValueError(f"controller.subsystems[{j - 1}].networks: input "
+                                         f"{name} must be the hysteresis output of an earlier "
+                                         f"subsystem (u1..u{j - 1}), as in P2 eq. 1")
+            if c.step1_nn and not any(net.step == 1 for net in sub.networks):
+                raise ValueError(f"controller.step1_nn = true needs a step-1 network in "
+                                 f"controller.subsystems[{j - 1}].networks")
+        if self.references is not None:
+            if len(self.references) != m:
+                raise ValueError(f"references needs one reference per subsystem ({m}, got "
+                                 f"{len(self.references)})")
+        elif not (self.reference is not None and m == 1):
+            raise ValueError(f"references (a list of {m} references, one per subsystem) is "
+                             "required for controller.type 'liu2016'")
+        a = self.actuator
+        if not isinstance(a, BacklashAct):
+            raise ValueError(f"controller.type 'liu2016' needs actuator.type = "
+                             f"'backlash_hysteresis' (got {a.type!r})")
+        for name in ("c", "xi", "B", "u0", "v0"):
+            val = getattr(a, name)
+            if isinstance(val, list) and len(val) != m:
+                raise ValueError(f"actuator.{name} needs one value per subsystem ({m}) or a "
+                                 f"scalar (got {len(val)})")
+        for j in range(m):
+            h = self.hysteresis(j)
+            try:
+                validate_hysteresis(h["c"], h["xi"], h["B"])
+            except ValueError as err:
+                msg = str(err).replace("hysteresis.", "actuator.")
+                raise ValueError(f"{msg} (subsystem {j + 1})") from None
+        return self
+
+    def subsystem_references(self) -> list[Any]:
+        """The reference spec of every MIMO subsystem (``references``, or ``[reference]``)."""
+        return list(self.references) if self.references is not None else [self.reference]
+
+    def hysteresis(self, j: int) -> dict[str, float]:
+        """``c, xi, B, u0, v0`` of subsystem ``j`` (0-based) from a backlash actuator."""
+        a = self.actuator
+        assert isinstance(a, BacklashAct)
+        return {name: float(val[j] if isinstance(val, list) else val)
+                for name in ("c", "xi", "B", "u0", "v0")
+                for val in (getattr(a, name),)}
 
     def nn_inputs(self) -> list[str]:
         """The network inputs, defaulting to the paper's equations: ``z̄_n`` (spec §1.9)."""

@@ -1,0 +1,279 @@
+"""Command line: ``dynsurf list | run | reproduce``.
+
+Thin by design: parse, call the library, print.  Bad input (an unknown scenario, a bad
+``--set``, a value out of range) is one line on stderr and exit code 2, never a traceback.
+
+Examples
+--------
+::
+
+    dynsurf list
+    dynsurf run chen2016/smd-case1 --set actuator.v_max=10 --set controller.scheme=S2
+    dynsurf run my.toml --out results/
+    dynsurf reproduce chen2016 --out out/
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import inspect
+import math
+import os
+import re
+import sys
+import time
+import tomllib
+from pathlib import Path
+from typing import Any, TextIO
+
+#: Studies ``dynsurf reproduce`` knows, in the order ``all`` runs them.
+STUDIES = ("chen2016", "liu2016")
+#: Set to 1 to run ``reproduce`` in quick (test) mode, like the hidden ``--quick`` flag.
+QUICK_ENV = "DYNSURF_QUICK"
+
+
+class CliError(Exception):
+    """A user error: printed as one line on stderr, exit code 2."""
+
+
+def _version() -> str:
+    from dynsurf import __version__
+
+    return __version__
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``dynsurf``."""
+    ap = argparse.ArgumentParser(
+        prog="dynsurf",
+        description="Adaptive neural dynamic surface control: simulate scenarios and "
+                    "reproduce the published studies.")
+    ap.add_argument("--version", action="version", version=f"dynsurf {_version()}")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    sub.add_parser("list", help="list the built-in scenarios with their description")
+
+    run = sub.add_parser("run", help="simulate one scenario and print its status and metrics")
+    run.add_argument("scenario", metavar="FILE_OR_NAME",
+                     help="a TOML file or a built-in name such as chen2016/smd-case1")
+    run.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a field by dotted path, e.g. actuator.v_max=10 or "
+                          "controller.k[1]=8 (value parsed as TOML); repeatable")
+    run.add_argument("--out", type=Path, metavar="DIR",
+                     help="write the time series (CSV), a JSON summary and a PNG plot here")
+
+    rep = sub.add_parser("reproduce", help="reproduce a paper's study: tables, figures, "
+                                           "metrics.csv")
+    rep.add_argument("study", nargs="?", default="all", choices=[*STUDIES, "all"],
+                     help="which study (default: all)")
+    rep.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
+                     help="output folder (default: ./out)")
+    rep.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)
+    return ap
+
+
+# ----------------------------------------------------------------------------- list
+def cmd_list(stdout: TextIO) -> int:
+    """Print every built-in scenario with its description."""
+    from dynsurf.scenarios.loader import builtin_names, resolve
+
+    names = builtin_names()
+    width = max((len(n) for n in names), default=0)
+    for name in names:
+        try:
+            raw = tomllib.loads(resolve(name).read_text(encoding="utf-8"))
+            desc = str(raw.get("scenario", {}).get("description", ""))
+        except (OSError, tomllib.TOMLDecodeError) as err:
+            desc = f"(unreadable: {err})"
+        print(f"{name:<{width}}  {desc}", file=stdout)
+    return 0
+
+
+# ----------------------------------------------------------------------------- run
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    """Turn ``["a.b=1", "c=[1, 2]"]`` into ``{"a.b": 1, "c": [1, 2]}`` (TOML values)."""
+    from dynsurf.scenarios.loader import parse_value
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise CliError(f"--set {item!r}: expected KEY=VALUE, e.g. actuator.v_max=10")
+        if not text.strip():
+            raise CliError(f"--set {key}: empty value (write KEY=VALUE)")
+        out[key] = parse_value(text.strip())
+    return out
+
+
+def _stem(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "run"
+
+
+def _fmt(v: float) -> str:
+    return "nan" if math.isnan(v) else f"{v:.6g}"
+
+
+def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:
+    """Simulate one scenario; print status and metrics; optionally save files."""
+    import dynsurf as ds
+    from dynsurf.scenarios.loader import ScenarioError, with_overrides
+
+    overrides = parse_sets(args.sets)
+    try:
+        sc = ds.load(args.scenario)
+        if overrides:
+            sc = with_overrides(sc, overrides, src=f"{args.scenario} (--set)")
+    except ScenarioError as err:
+        raise CliError(str(err)) from None
+    try:
+        res = ds.simulate(sc, on_failure="ignore")
+    except ValueError as err:
+        raise CliError(f"{args.scenario}: {err}".replace("\n", " ")) from None
+    print(f"scenario: {sc.scenario.name}", file=stdout)
+    if sc.scenario.description:
+        print(f"  {sc.scenario.description}", file=stdout)
+    s = sc.simulation
+    print(f"settings: t_final = {s.t_final:g} s, dt = {s.dt:g} s, solver = {s.solver}, "
+          f"wall = {res.settings.get('wall_time_s', math.nan):.3g} s", file=stdout)
+    print(f"status: {res.status.message}", file=stdout)
+    if "e" in res.names:
+        met = res.metrics()
+        width = max(len(k) for k in met)
+        for k, v in met.items():
+            print(f"  {k:<{width}} = {_fmt(v)}", file=stdout)
+    if args.out is not None:
+        stem = _stem(sc.scenario.name)
+        try:
+            d = res.save(args.out, stem=stem)
+            fig = res.plot()
+            png = d / f"{stem}.png"
+            fig.savefig(png, dpi=110)
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
+        except OSError as err:
+            raise CliError(f"--out {args.out}: {err.strerror or err}") from None
+        print(f"wrote {d / (stem + '.csv')}, {d / (stem + '.json')}, {png}", file=stdout)
+    return 0
+
+
+# ----------------------------------------------------------------------------- reproduce
+class Counter:
+    """A single-line progress counter on a stream: ``runs done / total, elapsed``."""
+
+    def __init__(self, total: int | None, stream: TextIO) -> None:
+        self.total = total
+        self.done = 0
+        self.stream = stream
+        self.t0 = time.perf_counter()
+        self._width = 0
+
+    def __call__(self, message: str) -> None:
+        self.done += 1
+        total = "?" if self.total is None else str(self.total)
+        line = (f"[{self.done}/{total} runs, {time.perf_counter() - self.t0:5.1f} s] "
+                f"{message}")[:110]
+        pad = max(0, self._width - len(line))
+        self._width = len(line)
+        self.stream.write("\r" + line + " " * pad)
+        self.stream.flush()
+
+    def close(self) -> None:
+        """End the counter's line."""
+        if self.done:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _study_module(name: str) -> Any | None:
+    """Import ``dynsurf.studies.<name>``; ``None`` when the module does not exist."""
+    modname = f"dynsurf.studies.{name}"
+    try:
+        return importlib.import_module(modname)
+    except ModuleNotFoundError as err:
+        if err.name is not None and (err.name == modname or modname.startswith(err.name)):
+            return None
+        raise
+
+
+def cmd_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
+    """Run one or every study; print the tables; write ``DIR/metrics.csv``."""
+    from dynsurf.studies.common import write_metrics_csv
+
+    quick = bool(args.quick) or os.environ.get(QUICK_ENV, "") not in ("", "0")
+    names = list(STUDIES) if args.study == "all" else [args.study]
+    modules: dict[str, Any] = {}
+    missing: list[str] = []
+    for name in names:
+        try:
+            mod = _study_module(name)
+        except Exception as err:  # noqa: BLE001 - a broken study must not stop the others
+            print(f"dynsurf: study {name} is unavailable: cannot import it "
+                  f"({type(err).__name__}: {err})", file=stderr)
+            missing.append(name)
+            continue
+        if mod is None or not hasattr(mod, "reproduce"):
+            print(f"dynsurf: study {name} is unavailable in this installation "
+                  f"(no module dynsurf.studies.{name}); skipping it", file=stderr)
+            missing.append(name)
+            continue
+        modules[name] = mod
+    totals = [getattr(m, "planned_runs", None) for m in modules.values()]
+    total = None
+    if all(callable(t) for t in totals):
+        total = sum(int(t(quick)) for t in totals)  # type: ignore[misc]
+    counter = Counter(total, stderr)
+    rows: list[dict[str, Any]] = []
+    failed: list[str] = []
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name, mod in modules.items():
+        kwargs: dict[str, Any] = {}
+        if quick and "quick" in inspect.signature(mod.reproduce).parameters:
+            kwargs["quick"] = True
+        try:
+            res = mod.reproduce(args.out, counter, **kwargs)
+        except Exception as err:  # noqa: BLE001 - report, keep the other studies' rows
+            counter.close()
+            print(f"dynsurf: study {name} failed: {type(err).__name__}: {err}", file=stderr)
+            failed.append(name)
+            continue
+        counter.close()
+        rows += list(res.rows)
+        print(res.text, file=stdout)
+        print(file=stdout)
+    if rows:
+        path = write_metrics_csv(rows, args.out / "metrics.csv")
+        print(f"wrote {path} ({len(rows)} rows)", file=stdout)
+    if failed or (missing and args.study != "all") or not modules:
+        return 1
+    return 0
+
+
+# ----------------------------------------------------------------------------- main
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``dynsurf`` command; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error argparse printed
+        return exc.code if isinstance(exc.code, int) else 2
+    stdout, stderr = sys.stdout, sys.stderr
+    try:
+        if args.command == "list":
+            return cmd_list(stdout)
+        if args.command == "run":
+            return cmd_run(args, stdout)
+        return cmd_reproduce(args, stdout, stderr)
+    except CliError as err:
+        print(f"dynsurf: error: {err}", file=stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("dynsurf: interrupted", file=stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,503 @@
+"""Closed loop of P2: MIMO plant + backlash-like hysteresis + prescribed-performance DSC.
+
+Liu, Wang, Zhang (2016), spec §3.  ``m`` subsystems, each with its reference, performance
+bounds, controller (:func:`dynsurf.blocks.controller_liu2016.liu_law`) and hysteresis.
+
+Arrays
+------
+State ``x = [plant (Σ n_j), controller of subsystem 1, …, controller of subsystem m]`` (each
+controller block as in :mod:`dynsurf.blocks.controller_liu2016`).  The family part of ``ip``,
+the parameter offsets and the work array are laid out by
+:mod:`dynsurf.loops.liu2016_pack`.
+
+Step memory ``m``: per subsystem (stride :data:`MS`) ``[u_k, v_k, v_held, guard count,
+min margin, t of min margin, min relative margin, t of first violation (−1: none)]``, then
+``t_k``, the time of the last accepted step.
+
+Hysteresis (spec §3.2, §3.9).  ``(u_k, v_k)`` is the hysteresis state at the last accepted
+step.  At any evaluation time ``t`` inside the next step (RK4 stages included) the control
+``v(t)`` is computed and ``u(t)`` follows from ``(u_k, v_k, v(t))``:
+
+* ``closed_form``: ``u = backlash_step(u_k, v_k, v)``, exact for a monotone ``v`` over the step
+  and independent of how ``v̇`` would be approximated;
+* ``ode``: ``u = backlash_ode_step(u_k, v_k, v, t − t_k)``, one RK4 step of eq. 2 with the
+  backward difference ``v̇ = (v − v_k)/(t − t_k)``; an evaluation (RK4 stage or accepted
+  point) whose stiffness ``ξ|v − v_k|`` is not below the stability limit stops the run with
+  INVALID_STEP.
+
+:func:`step_end` commits ``(u_{k+1}, v_{k+1})`` after every accepted step.  At ``t = 0`` the
+hysteresis moves from the configured ``(u0, v0)`` to the controller's ``v(0)`` along the closed
+form (an instantaneous move has no ODE step).
+
+Stops (``info = [code, t, index, value]``)
+------------------------------------------
+* BOUND_VIOLATION (PPC on): ``e_j`` on or outside ``(ς_j M_j, ς_j M̄_j)`` at any evaluation;
+  ``index = j`` (lower bound) or ``j + 0.5`` (upper), ``value`` = the margin (≤ 0).  The first
+  stop of a step is kept: later RK4 stages of the same step return the same code unchanged.
+* SINGULAR: the literal eq. 38 met ``|η_{j,n}| <= η_tol``; ``index = j``, ``value = η``.
+* INVALID_STEP: ode hysteresis too stiff; ``index = j``, ``value = ξ|Δv|``.
+
+Speed
+-----
+Arrays are indexed at offsets instead of sliced wherever the called function allows it (in
+compiled code every view costs two atomic reference-count operations, which were half the run
+time).  :func:`step_end` evaluates the full derivative at the accepted point, which is exactly
+the first RK4 stage of the next step and the point :func:`signals` records: both reuse it when
+``(t, x, use_held)`` match bit for bit, so a step costs four evaluations instead of six.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from dynsurf.blocks.controller_liu2016 import (
+    A_ETA,
+    A_NN,
+    A_S,
+    A_SIGMA,
+    A_XCDOT,
+    A_XD,
+    AUX_ETA_N,
+    AUX_GUARD,
+    AUX_STEP,
+    AUX_STRIDE,
+    AUX_TERM,
+    AUX_V,
+    liu_law,
+    liu_law_input,
+)
+from dynsurf.blocks.hysteresis import (
+    backlash_ode_step,
+    backlash_ode_step_ok,
+    backlash_ode_stiffness,
+    backlash_step,
+)
+from dynsurf.blocks.performance import (
+    PPC_ABOVE,
+    PPC_INSIDE,
+    PPC_INVALID,
+    performance_function,
+    ppc_h,
+    ppc_margins,
+    ppc_transform,
+)
+from dynsurf.blocks.plants_mimo import mimo_deriv, mimo_gd
+from dynsurf.blocks.rbf import rbf_basis
+from dynsurf.blocks.references import reference_eval
+from dynsurf.engine.layout import (
+    BOUND_VIOLATION,
+    DIVERGED,
+    INVALID_STEP,
+    IP_HEADER,
+    OK,
+    SINGULAR,
+)
+
+# family ip offsets
+I_M = IP_HEADER + 0
+I_NXP = IP_HEADER + 1
+I_PLANT_KIND = IP_HEADER + 2
+I_PLANT_OFF = IP_HEADER + 3
+I_PLANT_LEN = IP_HEADER + 4
+I_VARIANT = IP_HEADER + 5
+I_PPC = IP_HEADER + 6
+I_LITERAL = IP_HEADER + 7
+I_SIGN19 = IP_HEADER + 8
+I_SIGN39 = IP_HEADER + 9
+I_HYST_ODE = IP_HEADER + 10
+I_XHAT1_Z = IP_HEADER + 11
+I_W_G = IP_HEADER + 12  # work offsets: g, d, f (nxp each), u, v (m each)
+I_W_D = IP_HEADER + 13
+I_W_F = IP_HEADER + 14
+I_W_U = IP_HEADER + 15
+I_W_V = IP_HEADER + 16
+I_W_CACHE = IP_HEADER + 17  # [valid, t, use_held, x (nx), dx (nx)] of the last step_end
+I_W_DX = IP_HEADER + 18  # derivative scratch (nx) for evaluations outside rhs
+I_SPARE = IP_HEADER + 19
+I_SUB = IP_HEADER + 20  # per-subsystem table starts here
+
+#: ``w[0 : max(3, widest network input)]`` is scratch: the output of ``reference_eval`` and
+#: ``ppc_transform``, then the input vector of each RBF network.
+W_SCRATCH_MIN = 3
+
+# per-subsystem table fields
+S_N = 0  # order n_j
+S_XOFF = 1  # first plant state
+S_COFF = 2  # first controller state (absolute in x)
+S_CSIZE = 3  # controller-state size
+S_CP = 4  # p offset of the controller block
+S_CPLEN = 5
+S_REFK = 6
+S_REFO = 7
+S_REFL = 8
+S_PPC = 9  # p offset of [ς_0, ς_∞, l, δ, M, M̄, η_0]
+S_HYS = 10  # p offset of [c, ξ, B, ode_limit]
+S_AUX = 11  # w offset of the law's aux
+S_YREF = 12  # w offset of (y_d, ẏ_d, ÿ_d)
+S_PPCW = 13  # w offset of the PPC block (PW entries)
+S_TH = 14  # w offset of θ (Σ N_i)
+S_NET = 15  # ip offset of the n network entries
+S_NNOFF = 16  # ip offset of the n + 1 cumulative node counts
+S_SIG = 17  # first recorded signal of this subsystem
+SUB_STRIDE = 18
+
+# network entry
+NET_NODES = 0
+NET_DIM = 1
+NET_CENTRES = 2  # p offset, (nodes × dim) row-major
+NET_WIDTH = 3  # p index of the width
+NET_TSS = 4  # two_sigma_sq flag
+NET_INPUTS = 5  # ip offset of the input codes (state index, or nxp + J for u_J)
+NET_STRIDE = 6
+
+# PPC work block
+PW_E, PW_RHO, PW_RHO_DOT, PW_Z1, PW_R, PW_H, PW_LOWER, PW_UPPER, PW_MARGIN = range(9)
+PW = 9
+
+# step memory per subsystem
+M_U, M_V, M_VHELD, M_GUARD, M_MIN, M_TMIN, M_MINREL, M_TVIOL = range(8)
+MS = 8
+
+#: Names of the per-subsystem base signals, in the order :func:`signals` writes them (each
+#: followed by the subsystem number).
+BASE_SIGNALS = ("y", "y_d", "yd_dot", "e", "rho", "lower", "upper", "margin", "rel_margin",
+                "z{j}_1", "r", "h", "v", "u", "rho_hat", "guard", "law_term", "min_margin",
+                "min_rel_margin", "t_min_margin", "t_first_violation")
+
+
+@njit(cache=True)
+def _stop(info: np.ndarray, code: int, t: float, index: float, value: float) -> int:
+    info[0] = code
+    info[1] = t
+    info[2] = index
+    info[3] = value
+    return code
+
+
+@njit(cache=True)
+def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+              w: np.ndarray, dx: np.ndarray, use_held: bool, init: bool, jump: bool,
+              info: np.ndarray) -> int:
+    """Every subsystem's control and hysteresis output at ``(t, x)``; fills ``w``.
+
+    ``dx`` receives the controller-state derivative at the controller offsets (``dx[nxp:]``);
+    ``jump`` forces the closed-form hysteresis (initial move).
+    """
+    nxp = ip[I_NXP]
+    nsub = ip[I_M]
+    po = ip[I_PLANT_OFF]
+    g = w[ip[I_W_G] : ip[I_W_G] + nxp]
+    d = w[ip[I_W_D] : ip[I_W_D] + nxp]
+    wu = ip[I_W_U]
+    wv = ip[I_W_V]
+    mimo_gd(ip[I_PLANT_KIND], t, x, p[po : po + ip[I_PLANT_LEN]], g, d)  # known (spec §3.5)
+    variant = ip[I_VARIANT]
+    ppc_on = ip[I_PPC] != 0
+    literal = ip[I_LITERAL] != 0
+    sign19 = float(ip[I_SIGN19])
+    sign39 = float(ip[I_SIGN39])
+    ode = ip[I_HYST_ODE] != 0
+    xhat1_z = ip[I_XHAT1_Z] != 0
+    tk = m[nsub * MS]
+    for j in range(nsub):
+        sb = I_SUB + j * SUB_STRIDE
+        n = ip[sb + S_N]
+        xo = ip[sb + S_XOFF]
+        co = ip[sb + S_COFF]
+        ro = ip[sb + S_REFO]
+        reference_eval(ip[sb + S_REFK], t, p[ro : ro + ip[sb + S_REFL]], w)  # into w[0:3]
+        yr = ip[sb + S_YREF]
+        w[yr] = w[0]
+        w[yr + 1] = w[1]
+        w[yr + 2] = w[2]
+        pq = ip[sb + S_PPC]
+        rho, rho_dot = performance_function(t, p[pq], p[pq + 1], p[pq + 2])  # eq. 4
+        m_lo = p[pq + 4]
+        m_hi = p[pq + 5]
+        e = x[xo] - w[yr]  # e_j = y_j − y_jd
+        pst = ppc_transform(e, rho, m_lo, m_hi, w)  # eqs. 9, 12, into w[0:3]
+        lower, upper = ppc_margins(e, rho, m_lo, m_hi)  # eqs. 5-6
+        pw = ip[sb + S_PPCW]
+        w[pw + PW_E] = e
+        w[pw + PW_RHO] = rho
+        w[pw + PW_RHO_DOT] = rho_dot
+        w[pw + PW_LOWER] = lower
+        w[pw + PW_UPPER] = upper
+        w[pw + PW_MARGIN] = min(lower, upper)
+        if ppc_on:
+            if pst == PPC_INVALID:
+                return _stop(info, DIVERGED, t, float(xo), e)
+            if pst != PPC_INSIDE:  # spec §3.3: leaving the bounds is P2's claim failing
+                side = 0.5 if pst == PPC_ABOVE else 0.0
+                return _stop(info, BOUND_VIOLATION, t, j + 1 + side, w[2])
+            z1 = w[0]
+            r = w[1]
+            h = ppc_h(e, rho, rho_dot, w[yr + 1])  # eq. 13
+        else:  # spec §3.6 baseline: z_{j,1} := e_j, r_j := 1, h_j := ẏ_jd
+            z1 = e
+            r = 1.0
+            h = w[yr + 1]
+        w[pw + PW_Z1] = z1
+        w[pw + PW_R] = r
+        w[pw + PW_H] = h
+        # RBF bases θ_{j,i} (Lemma 1, eq. 10); the input vector goes into w[0:dim]
+        th0 = ip[sb + S_TH]
+        nno = ip[sb + S_NNOFF]
+        for i in range(n):
+            ne = ip[sb + S_NET] + i * NET_STRIDE
+            nodes = ip[ne + NET_NODES]
+            if nodes == 0:
+                continue
+            dim = ip[ne + NET_DIM]
+            io = ip[ne + NET_INPUTS]
+            for q in range(dim):
+                code = ip[io + q]
+                w[q] = x[code] if code < nxp else w[wu + code - nxp]
+            c0 = ip[ne + NET_CENTRES]
+            o = th0 + ip[nno + i]
+            rbf_basis(w, p[c0 : c0 + nodes * dim].reshape((nodes, dim)), p[ip[ne + NET_WIDTH]],
+                      ip[ne + NET_TSS] != 0, w[o : o + nodes])
+        ao = ip[sb + S_AUX]
+        st = liu_law(n, x, xo, co, g, d, xo, z1, r, h, w, th0, ip, nno, p, ip[sb + S_CP],
+                     variant, literal, sign19, sign39, init, xhat1_z, p[pq + 6], dx, co, w, ao)
+        if st != OK:
+            return _stop(info, SINGULAR, t, float(j + 1), w[ao + AUX_ETA_N])
+        v = m[j * MS + M_VHELD] if use_held else w[ao + AUX_V]
+        hs = ip[sb + S_HYS]
+        uk = m[j * MS + M_U]
+        vk = m[j * MS + M_V]
+        if ode and not jump:
+            # spec §3.9: the explicit step is refused when ξ|v − v_k| passes RK4's limit (the
+            # linear factor over a (partial) step does not depend on its length)
+            if not backlash_ode_step_ok(vk, v, p[hs + 1], p[hs + 3]):
+                return _stop(info, INVALID_STEP, t, float(j + 1),
+                             backlash_ode_stiffness(vk, v, p[hs + 1]))
+            hstep = t - tk
+            u = uk if hstep <= 0.0 else backlash_ode_step(uk, vk, v, hstep, p[hs], p[hs + 1],
+                                                          p[hs + 2])  # eq. 2, spec §3.2
+        else:
+            u = backlash_step(uk, vk, v, p[hs], p[hs + 1], p[hs + 2])  # eq. 3, spec §3.9
+        w[wu + j] = u
+        w[wv + j] = v
+        liu_law_input(n, g, xo, u, variant, dx, co)
+    return OK
+
+
+@njit(cache=True)
+def _rhs_core(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+              dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
+    """Evaluate the controllers and the plant: the closed-loop derivative into ``dx``."""
+    nxp = ip[I_NXP]
+    st = _evaluate(t, x, m, p, ip, w, dx, use_held, False, False, info)
+    if st != OK:
+        return st
+    if use_held:
+        dx[nxp:] = 0.0
+    po = ip[I_PLANT_OFF]
+    mimo_deriv(ip[I_PLANT_KIND], t, x, w[ip[I_W_U] : ip[I_W_U] + ip[I_M]],
+               p[po : po + ip[I_PLANT_LEN]], w[ip[I_W_G] : ip[I_W_G] + nxp],
+               w[ip[I_W_D] : ip[I_W_D] + nxp], w[ip[I_W_F] : ip[I_W_F] + nxp], dx)
+    return OK
+
+
+@njit(cache=True)
+def _cache_hit(t: float, x: np.ndarray, ip: np.ndarray, w: np.ndarray, use_held: bool) -> bool:
+    """Whether ``w`` holds :func:`step_end`'s evaluation at exactly this ``(t, x, use_held)``."""
+    c = ip[I_W_CACHE]
+    if w[c] == 0.0 or w[c + 1] != t or (w[c + 2] != 0.0) != use_held:
+        return False
+    for k in range(x.size):
+        if w[c + 3 + k] != x[k]:
+            return False
+    return True
+
+
+@njit(cache=True)
+def _dx_scratch(x: np.ndarray, ip: np.ndarray, w: np.ndarray) -> np.ndarray:
+    o = ip[I_W_DX]
+    return w[o : o + x.size]
+
+
+@njit(cache=True)
+def _track(t: float, m: np.ndarray, ip: np.ndarray, w: np.ndarray, first: bool) -> None:
+    """Update the running margin statistics in ``m`` from the last evaluation."""
+    for j in range(ip[I_M]):
+        pw = ip[I_SUB + j * SUB_STRIDE + S_PPCW]
+        mg = w[pw + PW_MARGIN]
+        rel = mg / w[pw + PW_RHO]
+        o = j * MS
+        if first or mg < m[o + M_MIN]:
+            m[o + M_MIN] = mg
+            m[o + M_TMIN] = t
+        if first or rel < m[o + M_MINREL]:
+            m[o + M_MINREL] = rel
+        if first:
+            m[o + M_TVIOL] = -1.0
+        if mg <= 0.0 and m[o + M_TVIOL] < 0.0:
+            m[o + M_TVIOL] = t
+
+
+@njit(cache=True)
+def _commit(m: np.ndarray, ip: np.ndarray, w: np.ndarray) -> None:
+    for j in range(ip[I_M]):
+        m[j * MS + M_U] = w[ip[I_W_U] + j]
+        m[j * MS + M_V] = w[ip[I_W_V] + j]
+
+
+@njit(cache=True)
+def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+         w: np.ndarray, info: np.ndarray) -> int:
+    """Complete ``x(0)`` (filters ``x^c(0) = x^d(0)``, models ``x̂(0)``) and the memory."""
+    nsub = ip[I_M]
+    m[nsub * MS] = t
+    w[ip[I_W_CACHE]] = 0.0
+    st = _evaluate(t, x, m, p, ip, w, _dx_scratch(x, ip, w), False, True, True, info)
+    if st != OK:
+        return st
+    _commit(m, ip, w)
+    for j in range(nsub):
+        m[j * MS + M_VHELD] = w[ip[I_W_V] + j]
+        m[j * MS + M_GUARD] = 0.0
+    _track(t, m, ip, w, True)
+    return OK
+
+
+@njit(cache=True)
+def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+        dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
+    """Closed-loop derivative ``dx = F(t, x)`` with ``u`` from the hysteresis memory."""
+    if info[0] != OK:  # an earlier stage of this step already stopped the run: keep its info
+        dx[:] = 0.0
+        return int(info[0])
+    c = ip[I_W_CACHE]
+    if _cache_hit(t, x, ip, w, use_held):
+        nx = x.size
+        for k in range(nx):
+            dx[k] = w[c + 3 + nx + k]
+        return OK
+    w[c] = 0.0
+    st = _rhs_core(t, x, m, p, ip, dx, w, use_held, info)
+    if st != OK:
+        dx[:] = 0.0
+    return st
+
+
+@njit(cache=True)
+def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+            w: np.ndarray, info: np.ndarray) -> int:
+    """Sampled timing: compute and hold every ``v_j`` at a sample instant."""
+    w[ip[I_W_CACHE]] = 0.0
+    st = _evaluate(t, x, m, p, ip, w, _dx_scratch(x, ip, w), False, False, False, info)
+    if st != OK:
+        return st
+    for j in range(ip[I_M]):
+        m[j * MS + M_VHELD] = w[ip[I_W_V] + j]
+    return OK
+
+
+@njit(cache=True)
+def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+             w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
+    """Commit the hysteresis state ``(u_{k+1}, v_{k+1})``, count guard steps, track margins.
+
+    The evaluation at the accepted point (before the commit, with ``u = u_{k+1}`` by
+    construction) is kept as the cache that :func:`rhs` and :func:`signals` reuse.
+    """
+    c = ip[I_W_CACHE]
+    nx = x.size
+    w[c] = 0.0
+    st = _rhs_core(t, x, m, p, ip, w[c + 3 + nx : c + 3 + 2 * nx], w, use_held, info)
+    if st != OK:
+        return st
+    nsub = ip[I_M]
+    _commit(m, ip, w)  # (ode mode: _evaluate refused a too stiff step already)
+    for j in range(nsub):
+        if w[ip[I_SUB + j * SUB_STRIDE + S_AUX] + AUX_GUARD] > 0.0:
+            m[j * MS + M_GUARD] += 1.0
+    _track(t, m, ip, w, False)
+    m[nsub * MS] = t
+    for k in range(nx):
+        w[c + 3 + k] = x[k]
+    w[c + 1] = t
+    w[c + 2] = 1.0 if use_held else 0.0
+    w[c] = 1.0
+    return OK
+
+
+@njit(cache=True)
+def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+            sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
+    """Write the recorded signals (names in :func:`dynsurf.loops.liu2016_pack.signal_names`)."""
+    if not _cache_hit(t, x, ip, w, use_held):
+        w[ip[I_W_CACHE]] = 0.0
+        st = _evaluate(t, x, m, p, ip, w, _dx_scratch(x, ip, w), use_held, False, False, info)
+        if st != OK:
+            return st
+    wu = ip[I_W_U]
+    wv = ip[I_W_V]
+    for j in range(ip[I_M]):
+        sb = I_SUB + j * SUB_STRIDE
+        n = ip[sb + S_N]
+        xo = ip[sb + S_XOFF]
+        co = ip[sb + S_COFF]
+        pw = ip[sb + S_PPCW]
+        yr = ip[sb + S_YREF]
+        ao = ip[sb + S_AUX]
+        pq = ip[sb + S_PPC]
+        mo = j * MS
+        o = ip[sb + S_SIG]
+        rho = w[pw + PW_RHO]
+        sig[o + 0] = x[xo]  # y
+        sig[o + 1] = w[yr]  # y_d
+        sig[o + 2] = w[yr + 1]  # ẏ_d
+        sig[o + 3] = w[pw + PW_E]
+        sig[o + 4] = rho
+        sig[o + 5] = rho * p[pq + 4]  # lower bound ς M
+        sig[o + 6] = rho * p[pq + 5]  # upper bound ς M̄
+        sig[o + 7] = w[pw + PW_MARGIN]
+        sig[o + 8] = w[pw + PW_MARGIN] / rho
+        sig[o + 9] = w[pw + PW_Z1]
+        sig[o + 10] = w[pw + PW_R]
+        sig[o + 11] = w[pw + PW_H]
+        sig[o + 12] = w[wv + j]
+        sig[o + 13] = w[wu + j]
+        sig[o + 14] = x[co + 3 * n - 1]  # ρ̂
+        sig[o + 15] = m[mo + M_GUARD]
+        sig[o + 16] = w[ao + AUX_TERM]
+        sig[o + 17] = m[mo + M_MIN]
+        sig[o + 18] = m[mo + M_MINREL]
+        sig[o + 19] = m[mo + M_TMIN]
+        sig[o + 20] = m[mo + M_TVIOL]
+        o += 21
+        for i in range(n):
+            b = ao + AUX_STEP + AUX_STRIDE * i
+            sig[o] = w[b + A_S]
+            sig[o + 1] = w[b + A_SIGMA]
+            sig[o + 2] = w[b + A_ETA]
+            sig[o + 3] = x[co + n - 1 + i]  # a
+            sig[o + 4] = x[co + 2 * n - 1 + i]  # x̂
+            sig[o + 5] = w[b + A_NN]  # ω̂ᵀθ
+            o += 6
+        for i in range(1, n):
+            b = ao + AUX_STEP + AUX_STRIDE * i
+            sig[o] = x[co + i - 1]  # x^c
+            sig[o + 1] = w[b + A_XD]
+            sig[o + 2] = w[b + A_XCDOT]
+            o += 3
+        nno = ip[sb + S_NNOFF]
+        w0 = co + 3 * n
+        for i in range(n):
+            lo = ip[nno + i]
+            hi = ip[nno + i + 1]
+            if hi > lo:
+                acc = 0.0
+                for q in range(lo, hi):
+                    acc += x[w0 + q] ** 2
+                sig[o] = math.sqrt(acc)
+                o += 1
+        for i in range(n):
+            sig[o + i] = x[xo + i]
+    return OK

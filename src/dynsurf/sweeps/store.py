@@ -1,0 +1,299 @@
+"""The results store: a directory of Parquet files, one per chunk, each written atomically.
+
+Layout of a results directory::
+
+    DIR/sweep.json                 manifest: plan hash, sizes, columns, dynsurf version
+    DIR/spec.toml                  the sweep file as given
+    DIR/runs/chunk-00012.parquet   one row per run of chunk 12 (a Parquet dataset)
+    DIR/series/chunk-00012.npz     kept time series (only with ``series = true``)
+
+A chunk file is written to a temporary name in the same directory and moved into place with
+:func:`os.replace`, so a file either holds a complete chunk or does not exist: resuming a sweep
+only has to list the chunk files.  ``DIR/runs`` reads as one table with
+:func:`read_results`, ``pyarrow.dataset.dataset(DIR / "runs")`` or
+``pandas.read_parquet(DIR / "runs")``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynsurf.sweeps.spec import SweepError
+
+FORMAT = 1
+MANIFEST = "sweep.json"
+_CHUNK = re.compile(r"chunk-(\d{5,})\.parquet$")
+
+#: Columns every row has, besides the swept parameters, metrics and signal summaries.
+STATUS_COLUMNS = ["status", "status_code", "status_time", "status_message", "wall_s"]
+SIGNAL_STATS = ["final", "max_abs", "rms"]
+
+
+def pyarrow() -> Any:
+    """Import pyarrow or fail with the install hint."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        raise SweepError("sweeps store results with pyarrow, which is not installed: "
+                         "pip install 'dynsurf[sweep]'") from None
+    return pa
+
+
+def chunk_name(k: int) -> str:
+    """File name of chunk ``k``."""
+    return f"chunk-{k:05d}.parquet"
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _kind(values: list[Any]) -> str:
+    if all(isinstance(v, bool) for v in values):
+        return "bool"
+    if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+        return "int"
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        return "float"
+    if all(isinstance(v, str) for v in values):
+        return "str"
+    return "json"
+
+
+def param_kinds(columns: dict[str, list[Any]]) -> dict[str, str]:
+    """Column kind of each swept parameter: bool, int, float, str or json (anything else)."""
+    return {p: _kind(v) for p, v in columns.items()}
+
+
+def _pa_type(pa: Any, kind: str) -> Any:
+    return {"bool": pa.bool_(), "int": pa.int64(), "float": pa.float64(),
+            "str": pa.string(), "json": pa.string()}[kind]
+
+
+def signal_columns(signals: list[str]) -> list[str]:
+    """Names of the per-run signal summary columns (``u.final``, ``u.max_abs``, ``u.rms``)."""
+    return [f"{s}.{st}" for s in signals for st in SIGNAL_STATS]
+
+
+class Store:
+    """One sweep's results directory, opened for writing by one driver at a time."""
+
+    def __init__(self, directory: str | Path) -> None:
+        self.dir = Path(directory)
+        self.runs = self.dir / "runs"
+        self.series_dir = self.dir / "series"
+        self._lock_fh: Any = None
+        self.manifest: dict[str, Any] = {}
+        self._schema: Any = None
+        self._kinds: dict[str, str] = {}
+
+    # ------------------------------------------------------------------ opening
+    def open(self, plan: Any) -> None:
+        """Create or reopen the directory for ``plan``; refuse one made by another plan."""
+        pa = pyarrow()
+        man_path = self.dir / MANIFEST
+        if self.dir.exists() and not self.dir.is_dir():
+            raise SweepError(f"{self.dir}: exists and is not a directory")
+        if man_path.exists():
+            try:
+                old = json.loads(man_path.read_text(encoding="utf-8"))
+            except (OSError, ValueError) as err:
+                raise SweepError(f"{man_path}: unreadable sweep manifest ({err})") from None
+            if old.get("plan_hash") != plan.hash:
+                raise SweepError(
+                    f"{self.dir}: holds another sweep ({old.get('name', '?')!r}, plan "
+                    f"{str(old.get('plan_hash', '?'))[:12]}); this spec's plan is "
+                    f"{plan.hash[:12]} (the spec or its base scenario changed): use another "
+                    f"--out or remove the directory")
+        elif self.dir.exists() and any(self.dir.iterdir()):
+            raise SweepError(f"{self.dir}: exists, is not empty and is not a sweep directory; "
+                             f"use another --out")
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self._lock()
+        self.runs.mkdir(exist_ok=True)
+        for stale in self.runs.glob(".chunk-*.tmp"):
+            stale.unlink(missing_ok=True)
+        self._kinds = param_kinds(plan.columns)
+        loaded = plan.loaded
+        spec = loaded.spec
+        from dynsurf import __version__
+
+        self.manifest = {
+            "format": FORMAT, "name": loaded.name, "plan_hash": plan.hash,
+            "spec_file": loaded.src, "mode": spec.mode, "n_runs": plan.n_runs,
+            "n_chunks": plan.n_chunks, "chunk_size": plan.chunk_size,
+            "grid_paths": [a.path for a in spec.grid],
+            "param_paths": [p.path for p in spec.params],
+            "param_kinds": self._kinds, "metrics": loaded.metrics,
+            "signals": list(spec.signals), "series": spec.series,
+            "base": loaded.base.scenario.name, "dynsurf_version": __version__,
+            "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        }
+        if man_path.exists():
+            old = json.loads(man_path.read_text(encoding="utf-8"))
+            self.manifest["created"] = old.get("created", self.manifest["created"])
+        else:
+            _atomic_bytes(self.dir / "spec.toml", loaded.text.encode())
+            _atomic_bytes(man_path, json.dumps(self.manifest, indent=2).encode())
+        fields = [pa.field("run_id", pa.int64()), pa.field("chunk", pa.int32())]
+        fields += [pa.field(p, _pa_type(pa, self._kinds[p])) for p in plan.paths]
+        fields += [pa.field(m, pa.float64()) for m in loaded.metrics]
+        fields += [pa.field(c, pa.float64()) for c in signal_columns(spec.signals)]
+        fields += [pa.field("status", pa.string()), pa.field("status_code", pa.int16()),
+                   pa.field("status_time", pa.float64()),
+                   pa.field("status_message", pa.string()), pa.field("wall_s", pa.float64())]
+        self._schema = pa.schema(fields, metadata={"dynsurf.plan_hash": plan.hash})
+
+    def _lock(self) -> None:
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not on POSIX: no lock
+            return
+        fh = open(self.dir / ".lock", "a+")  # noqa: SIM115 - held until close()
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.close()
+            raise SweepError(f"{self.dir}: another sweep process is writing here; wait for it "
+                             f"or use another --out") from None
+        self._lock_fh = fh
+
+    def close(self) -> None:
+        """Release the directory lock."""
+        if self._lock_fh is not None:
+            self._lock_fh.close()
+            self._lock_fh = None
+
+    # ------------------------------------------------------------------ chunks
+    def finished(self, plan: Any) -> set[int]:
+        """Chunks whose file is complete (right plan, right number of rows)."""
+        pa = pyarrow()
+        done: set[int] = set()
+        for f in self.runs.glob("chunk-*.parquet"):
+            mt = _CHUNK.match(f.name)
+            if not mt:
+                continue
+            k = int(mt.group(1))
+            if k >= plan.n_chunks:
+                continue
+            try:
+                md = pa.parquet.read_metadata(f)
+                meta = md.schema.to_arrow_schema().metadata or {}
+            except (OSError, pa.ArrowException):
+                continue  # unreadable: recomputed and overwritten
+            if (md.num_rows == len(plan.chunk_runs(k))
+                    and meta.get(b"dynsurf.plan_hash", b"").decode() == plan.hash):
+                done.add(k)
+        return done
+
+    def write_chunk(self, plan: Any, k: int, rows: dict[str, list[Any]]) -> Path:
+        """Write chunk ``k`` atomically: the worker's columns plus the swept parameters."""
+        pa = pyarrow()
+        ids = rows["run_id"]
+        if list(ids) != list(plan.chunk_runs(k)):
+            raise SweepError(f"chunk {k}: got runs {ids[:3]}… but the plan has "
+                             f"{list(plan.chunk_runs(k))[:3]}…")
+        cols: dict[str, Any] = {"run_id": ids, "chunk": [k] * len(ids)}
+        for p in plan.paths:
+            vals = [plan.columns[p][i] for i in ids]
+            if self._kinds[p] == "json":
+                vals = [json.dumps(v) for v in vals]
+            cols[p] = vals
+        for f in self._schema:
+            if f.name not in cols:
+                cols[f.name] = rows[f.name]
+        table = pa.Table.from_pydict(cols, schema=self._schema)
+        buf = io.BytesIO()
+        pa.parquet.write_table(table, buf)
+        path = self.runs / chunk_name(k)
+        _atomic_bytes(path, buf.getvalue())
+        return path
+
+    def write_series(self, k: int, arrays: dict[str, np.ndarray]) -> Path:
+        """Write the kept time series of chunk ``k`` (``.npz``, atomically)."""
+        self.series_dir.mkdir(exist_ok=True)
+        buf = io.BytesIO()
+        np.savez_compressed(buf, **arrays)
+        path = self.series_dir / f"chunk-{k:05d}.npz"
+        _atomic_bytes(path, buf.getvalue())
+        return path
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_manifest(directory: str | Path) -> dict[str, Any]:
+    """The manifest of a results directory."""
+    path = Path(directory) / MANIFEST
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SweepError(f"{directory}: not a sweep results directory (no {MANIFEST})"
+                         ) from None
+    except ValueError as err:
+        raise SweepError(f"{path}: unreadable sweep manifest ({err})") from None
+
+
+def read_results(directory: str | Path, columns: list[str] | None = None) -> Any:
+    """All finished rows of a sweep as one ``pyarrow.Table``, sorted by run id.
+
+    Parameters
+    ----------
+    directory : str or Path
+        A results directory (``--out`` of ``dynsurf sweep``).
+    columns : list of str, optional
+        Only these columns.
+
+    Returns
+    -------
+    pyarrow.Table
+        Call ``.to_pandas()`` on it for a DataFrame.
+    """
+    pa = pyarrow()
+    man = read_manifest(directory)
+    runs = Path(directory) / "runs"
+    files = sorted(f for f in runs.glob("chunk-*.parquet") if _CHUNK.match(f.name))
+    tables = []
+    for f in files:
+        t = pa.parquet.read_table(f, columns=columns)
+        meta = pa.parquet.read_schema(f).metadata or {}
+        if meta.get(b"dynsurf.plan_hash", b"").decode() != man["plan_hash"]:
+            continue
+        tables.append(t.replace_schema_metadata(None))
+    if not tables:
+        raise SweepError(f"{directory}: no finished chunks yet")
+    table = pa.concat_tables(tables)
+    if columns is None or "run_id" in columns:
+        table = table.sort_by("run_id")
+    return table
+
+
+def read_series(directory: str | Path, run_id: int) -> dict[str, np.ndarray]:
+    """The kept time series of one run (``t`` and each signal), for ``series = true`` sweeps."""
+    man = read_manifest(directory)
+    if not man.get("series"):
+        raise SweepError(f"{directory}: this sweep kept no time series (series = false)")
+    k = run_id // man["chunk_size"]
+    path = Path(directory) / "series" / f"chunk-{k:05d}.npz"
+    if not path.exists():
+        raise SweepError(f"{directory}: run {run_id} is not finished yet")
+    with np.load(path) as z:
+        pre = f"run{run_id}."
+        return {key.removeprefix(pre): z[key] for key in z.files if key.startswith(pre)}

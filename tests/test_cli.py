@@ -1,0 +1,231 @@
+"""End-to-end tests of the ``dynsurf`` command (list, run, reproduce) and of the helpers
+the P1 study uses to check the paper's claims."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+
+from dynsurf import cli
+from dynsurf.studies import chen2016
+from dynsurf.studies.common import P1_COLUMNS, StudyOutput
+
+SHORT = ["--set", "simulation.t_final=0.2", "--set", "simulation.dt=1e-3"]
+
+
+def _lines(text: str) -> list[str]:
+    return [ln for ln in text.splitlines() if ln.strip()]
+
+
+# ----------------------------------------------------------------------------- basics
+def test_version(capsys):
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("dynsurf ")
+
+
+def test_no_command_is_a_usage_error(capsys):
+    assert cli.main([]) == 2
+
+
+def test_list_shows_every_builtin_with_its_description(capsys):
+    import dynsurf as ds
+
+    assert cli.main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ds.builtin_names():
+        assert name in out
+    line = next(ln for ln in out.splitlines() if ln.startswith("chen2016/smd-case1"))
+    assert "Spring-mass-damper" in line
+
+
+# ----------------------------------------------------------------------------- run
+def test_run_with_set_prints_status_and_metrics(capsys):
+    rc = cli.main(["run", "chen2016/smd-case1", *SHORT, "--set", "actuator.v_max=10",
+                   "--set", "controller.scheme=S2"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "status: ok" in out
+    assert "t_final = 0.2 s" in out
+    for k in ("IAE", "ISDE", "IAV", "ISDV"):
+        assert f"  {k} " in out
+    max_v = float(next(ln for ln in out.splitlines() if "max_abs_v" in ln).split("=")[1])
+    assert max_v <= 10.0 + 1e-12  # the override reached the actuator
+
+
+def test_run_set_accepts_lists_and_indices(capsys):
+    rc = cli.main(["run", "chen2016/smd-case1", *SHORT, "--set", "controller.k[1]=4",
+                   "--set", "controller.nn_inputs=['z1', 'z2', 'y_d']"])
+    assert rc == 0, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sets, field", [
+    (["actuator.v_max=-1"], "actuator.v_max"),
+    (["actuator.v_max=abc"], "actuator.v_max"),
+    (["controller.scheme=S9"], "controller.scheme"),
+    (["nosuch.field=1"], "nosuch"),
+    (["controller.k[7]=1"], "controller.k[7]"),
+    (["novalue"], "novalue"),
+    (["simulation.dt="], "simulation.dt"),
+])
+def test_bad_set_is_one_line_and_exit_2(capsys, sets, field):
+    args = ["run", "chen2016/smd-case1"]
+    for s in sets:
+        args += ["--set", s]
+    rc = cli.main(args)
+    cap = capsys.readouterr()
+    assert rc == 2
+    assert cap.out == ""
+    err = _lines(cap.err)
+    assert len(err) == 1, cap.err
+    assert field in err[0]
+    assert "Traceback" not in cap.err
+
+
+def test_bad_scenario_is_one_line_and_exit_2(capsys, tmp_path):
+    rc = cli.main(["run", "no/such-scenario"])
+    cap = capsys.readouterr()
+    assert rc == 2 and len(_lines(cap.err)) == 1 and "no/such-scenario" in cap.err
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[scenario]\nname = 'x'\n[simulation]\nt_final = -1\n", encoding="utf-8")
+    rc = cli.main(["run", str(bad)])
+    cap = capsys.readouterr()
+    assert rc == 2 and len(_lines(cap.err)) == 1 and "bad.toml" in cap.err
+    bad.write_text("not = [valid", encoding="utf-8")
+    rc = cli.main(["run", str(bad)])
+    cap = capsys.readouterr()
+    assert rc == 2 and len(_lines(cap.err)) == 1 and "TOML" in cap.err
+
+
+def test_run_out_writes_series_json_and_png(capsys, tmp_path):
+    rc = cli.main(["run", "chen2016/fj-step", *SHORT, "--out", str(tmp_path / "o")])
+    assert rc == 0, capsys.readouterr().err
+    d = tmp_path / "o"
+    csvs, jsons, pngs = (list(d.glob(f"*.{x}")) for x in ("csv", "json", "png"))
+    assert len(csvs) == len(jsons) == len(pngs) == 1
+    header = csvs[0].read_text(encoding="utf-8").splitlines()[0].split(",")
+    assert header[:2] == ["t", "y"] and "v" in header and "u" in header
+    meta = json.loads(jsons[0].read_text(encoding="utf-8"))
+    assert meta["status"]["name"] == "ok"
+    assert meta["scenario"]["actuator"]["v_max"] == 30.0
+    assert pngs[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ----------------------------------------------------------------------------- reproduce
+@pytest.fixture(scope="module")
+def quick_out(tmp_path_factory):
+    """``dynsurf reproduce chen2016 --quick`` once for the tests below."""
+    out = tmp_path_factory.mktemp("repro")
+    so, se = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        rc = cli.main(["reproduce", "chen2016", "--out", str(out), "--quick"])
+    return out, rc, so.getvalue(), se.getvalue()
+
+
+def test_reproduce_completes_and_prints_the_tables(quick_out):
+    _, rc, out, err = quick_out
+    assert rc == 0, err
+    for t in ("Table 1", "Table 2", "Table 3", "Table 4", "fj-step", "fj-trapezoid", "Claims"):
+        assert t in out
+    assert "QUICK MODE" in out
+    n = chen2016.planned_runs()
+    assert f"[{n}/{n} runs" in err  # the single-line counter reached the total
+
+
+def test_reproduce_metrics_csv_has_one_row_per_run(quick_out):
+    out, _, _, _ = quick_out
+    with (out / "metrics.csv").open(encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    cols = list(rows[0])
+    assert cols[:len(P1_COLUMNS)] == P1_COLUMNS
+    assert "status" in cols and "status_message" in cols
+    specs = chen2016.plan()
+    assert len(rows) == len(specs)
+    keys = {(r["case"], r["scheme"], float(r["v_max"])) for r in rows}
+    assert keys == {(s.case, s.scheme, s.v_max) for s in specs}
+    assert all(r["study"] == "chen2016" for r in rows)
+    assert all(r["status"] for r in rows)
+    # the paper's numbers sit beside ours where the paper has them, and only there
+    t1 = next(r for r in rows if r["case"] == "smd-case1" and r["scheme"] == "S1"
+              and float(r["v_max"]) == 14.0)
+    assert float(t1["paper_IAE"]) == 0.0311 and float(t1["paper_ISDV"]) == 452.2407
+    t3 = next(r for r in rows if r["case"] == "smd-case1" and r["scheme"] == "S2"
+              and float(r["v_max"]) == 10.0)
+    assert float(t3["paper_IAE"]) == 0.6036 and t3["paper_ISDE"] == ""
+    assert all(r["paper_IAE"] == "" for r in rows if r["case"].startswith("fj-")
+               or r["scheme"] == "S2-nr")
+
+
+def test_reproduce_writes_figures_runs_and_claims(quick_out):
+    out, _, _, _ = quick_out
+    root = out / "chen2016"
+    figs = sorted(p.name for p in (root / "figures").glob("*.png"))
+    for n in (3, 4, 5, 6, 7, 8, 10, 11, 12, 13, 14, 15):
+        assert any(f.startswith(f"fig{n:02d}_") for f in figs), n
+    assert "table3_smd-case1_sweep.png" in figs and "table4_smd-case2_sweep.png" in figs
+    assert len(list((root / "runs").glob("*.csv"))) == chen2016.planned_runs()
+    data = json.loads((root / "claims.json").read_text(encoding="utf-8"))
+    ids = {c["id"] for c in data["claims"]}
+    assert {"fj-step/overshoot", "fj-step/faster-than-S3", "fj-step/largest-static-error",
+            "fj-trapezoid/S2-diverges", "fj-trapezoid/less-control-cost"} <= ids
+    for c in data["claims"]:
+        assert c["outcome"] in ("holds", "fails", "tie", "n/a")
+        assert c["claim"] and c["test"]
+    assert (root / "tables.txt").read_text(encoding="utf-8").startswith("P1")
+
+
+def test_reproduce_unknown_study_is_a_usage_error(capsys, tmp_path):
+    assert cli.main(["reproduce", "nosuch", "--out", str(tmp_path)]) == 2
+
+
+def test_reproduce_all_without_liu2016_still_runs_chen2016(monkeypatch, capsys, tmp_path):
+    calls = []
+
+    def fake(out, progress=None, quick=False):
+        calls.append(out)
+        progress("chen2016 fake run")
+        return StudyOutput(rows=[{"study": "chen2016", "case": "c", "scheme": "S1",
+                                  "status": "ok"}], text="fake tables")
+
+    real = cli._study_module
+    monkeypatch.setattr(chen2016, "reproduce", fake)
+    monkeypatch.setattr(cli, "_study_module",
+                        lambda name: None if name == "liu2016" else real(name))
+    rc = cli.main(["reproduce", "--out", str(tmp_path)])
+    cap = capsys.readouterr()
+    assert rc == 0
+    assert calls == [tmp_path]
+    assert "liu2016 is unavailable" in cap.err
+    assert "fake tables" in cap.out
+    assert (tmp_path / "metrics.csv").exists()
+    assert cli.main(["reproduce", "liu2016", "--out", str(tmp_path)]) == 1
+
+
+# ----------------------------------------------------------------------------- study helpers
+def test_overshoot_and_settling_time_of_a_known_response():
+    t = np.linspace(0.0, 10.0, 10001)
+    y = 1.0 - np.exp(-t) * (np.cos(3.0 * t) + np.sin(3.0 * t) / 3.0)  # peak at t = π/3
+    assert math.isclose(chen2016.overshoot(y, 0.0, 1.0), math.exp(-math.pi / 3), rel_tol=1e-4)
+    assert chen2016.overshoot(-y, 0.0, -1.0) == pytest.approx(math.exp(-math.pi / 3), 1e-4)
+    ts = chen2016.settling_time(t, y - 1.0, 0.02)
+    assert abs(y[t >= ts] - 1.0).max() <= 0.02 < abs(y[t < ts][-1] - 1.0)
+    assert chen2016.settling_time(t, np.ones_like(t), 0.5) == math.inf
+
+
+def test_window_mean_abs_is_the_time_average():
+    t = np.linspace(0.0, 2.0, 2001)
+    assert chen2016.window_mean_abs(t, np.sin(np.pi * t), 0.0, 2.0) == pytest.approx(
+        2 / np.pi, rel=1e-5)
+    assert math.isnan(chen2016.window_mean_abs(t, t, 5.0, 6.0))
+
+
+@pytest.mark.parametrize("a, b, want", [
+    (1.0, 2.0, "holds"), (2.0, 1.0, "fails"), (1.0, 1.005, "tie"), (1.0, math.inf, "holds"),
+    (math.inf, 1.0, "fails"), (math.inf, math.inf, "tie"), (math.nan, 1.0, "n/a")])
+def test_compare_less(a, b, want):
+    assert chen2016.compare_less(a, b) == want
