@@ -164,23 +164,17 @@ def test_case2_reference_is_the_papers():
 
 
 # ----------------------------------------------------------------------------- dt convergence
-def _nominal_levels(sc) -> list[tuple[str, float]]:
-    per = sc.study.get("v_max_per_scheme")
-    if per:
-        return list(per.items())
-    return [(s, v) for s in ("S1", "S2", "S3") for v in sc.study.get("v_max_sweep",
-                                                                    [sc.actuator.v_max])]
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("name", CHEN)
 def test_dt_halving_changes_iae_by_less_than_0p1_percent(name):
-    """The shipped dt is converged: halving it moves IAE by < 0.1 % (every scheme, level)."""
-    sc = ds.load(name)
-    dt = sc.simulation.dt
-    for scheme, v in _nominal_levels(sc):
-        base = sc.with_(**{"controller.scheme": scheme, "actuator.v_max": v})
-        a = ds.simulate(base, on_failure="ignore").metrics()["IAE"]
-        b = ds.simulate(base.with_(**{"simulation.dt": dt / 2}),
+    """The shipped dt is converged: halving it moves IAE by < 0.1 % for every run of the
+    study in this case (every scheme and variant at every swept or cross-checked level)."""
+    from dynsurf.studies import chen2016
+
+    case = name.split("/")[1]
+    for spec in [s for s in chen2016.plan() if s.case == case]:
+        sc = chen2016.run_scenario(spec)
+        a = ds.simulate(sc, on_failure="ignore").metrics()["IAE"]
+        b = ds.simulate(sc.with_(**{"simulation.dt": sc.simulation.dt / 2}),
                         on_failure="ignore").metrics()["IAE"]
-        assert abs(a - b) <= 1e-3 * abs(b), f"{name} {scheme} v_max={v}: {a} vs {b}"
+        assert abs(a - b) <= 1e-3 * abs(b), f"{spec.key}: IAE {a} vs {b} at dt/2"

@@ -82,7 +82,7 @@ chunk_size = 2
 metrics = ["IAE", "IAV"]
 
 [set]
-"simulation.t_final" = 2.0
+"simulation.t_final" = 1.0
 
 [[params]]
 path = "plant.m"
@@ -143,7 +143,7 @@ def test_exception_inside_a_run_is_an_error_row(tmp_path, monkeypatch):
 
     monkeypatch.setattr(sim, "simulate", flaky)
     monkeypatch.setattr(ex, "_run_chunk", no_batch)
-    spec = _spec(tmp_path, SMD.replace('"simulation.t_final" = 2.0', '"simulation.t_final" = 0.2'))
+    spec = _spec(tmp_path, SMD.replace('"simulation.t_final" = 1.0', '"simulation.t_final" = 0.2'))
     rep = run_sweep(spec, tmp_path / "out", workers=0, progress=False)
     assert rep.complete
     rows = _rows(tmp_path / "out")
@@ -205,7 +205,7 @@ def test_sigkill_then_rerun_gives_every_row_once_with_the_same_values(tmp_path):
 
 
 def test_rerun_skips_everything_and_a_changed_spec_is_refused(tmp_path):
-    spec = _spec(tmp_path, SMD.replace('"simulation.t_final" = 2.0', '"simulation.t_final" = 0.2'))
+    spec = _spec(tmp_path, SMD.replace('"simulation.t_final" = 1.0', '"simulation.t_final" = 0.2'))
     out = tmp_path / "out"
     first = run_sweep(spec, out, workers=0, progress=False)
     again = run_sweep(spec, out, workers=0, progress=False)
@@ -314,3 +314,32 @@ def test_monte_carlo_summary_and_cli_errors(tmp_path, capsys):
     assert err.count("\n") == 1 and "bad.toml: field params[0].path" in err
     assert sweep_main(["--summary", str(tmp_path)]) == 2
     assert "not a sweep results directory" in capsys.readouterr().err
+
+
+def test_local_pool_survives_a_killed_worker(tmp_path, monkeypatch):
+    import multiprocessing
+
+    pools: list[object] = []
+
+    class CountingPool(ex.ProcessPoolExecutor):
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            pools.append(self)
+
+    monkeypatch.setattr(ex, "ProcessPoolExecutor", CountingPool)
+    spec = _spec(tmp_path, SMD.replace("n = 10", "n = 12"))
+    ref = tmp_path / "ref"
+    run_sweep(spec, ref, workers=0, progress=False)
+    killed: list[int] = []
+
+    def kill_one(chunk: int, done: int) -> None:
+        kids = multiprocessing.active_children()      # the pool's spawned workers
+        if not killed and kids:
+            os.kill(kids[0].pid, signal.SIGKILL)
+            killed.append(kids[0].pid)
+
+    rep = run_sweep(spec, tmp_path / "out", workers=2, progress=False, on_chunk=kill_one)
+    assert killed and rep.complete and not rep.failed
+    assert len(pools) == 2                             # the broken pool was replaced
+    a, b = _rows(ref), _rows(tmp_path / "out")
+    assert b["run_id"] == list(range(12)) and a["IAE"] == b["IAE"]

@@ -12,6 +12,7 @@ from dynsurf._numba_cache import configure as _configure_cache
 
 _configure_cache()
 
+from dynsurf.engine.batch import BatchResult, monte_carlo, simulate_batch  # noqa: E402
 from dynsurf.engine.simulate import simulate  # noqa: E402
 from dynsurf.results.result import Result, SimulationStopped, Status  # noqa: E402
 from dynsurf.scenarios.loader import (  # noqa: E402
@@ -31,5 +32,6 @@ def scenario(name: str) -> Scenario:
     return load(name)
 
 
-__all__ = ["Result", "Scenario", "ScenarioError", "SimulationStopped", "Status", "builtin_names",
-           "from_dict", "load", "scenario", "simulate", "with_overrides"]
+__all__ = ["BatchResult", "Result", "Scenario", "ScenarioError", "SimulationStopped", "Status",
+           "builtin_names", "from_dict", "load", "monte_carlo", "scenario", "simulate",
+           "simulate_batch", "with_overrides"]

@@ -116,6 +116,18 @@ def _fmt(v: float) -> str:
     return "nan" if math.isnan(v) else f"{v:.6g}"
 
 
+def _loops(names: list[str]) -> list[tuple[str, str, str]]:
+    """``(label, error signal, input signal)`` of a SISO result or of each MIMO subsystem."""
+    if "e" in names:
+        return [("", "e", "v" if "v" in names else "u")]
+    out = []
+    j = 1
+    while f"e{j}" in names:
+        out.append((f"subsystem {j}", f"e{j}", f"v{j}" if f"v{j}" in names else f"u{j}"))
+        j += 1
+    return out
+
+
 def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:
     """Simulate one scenario; print status and metrics; optionally save files."""
     import dynsurf as ds
@@ -139,8 +151,11 @@ def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:
     print(f"settings: t_final = {s.t_final:g} s, dt = {s.dt:g} s, solver = {s.solver}, "
           f"wall = {res.settings.get('wall_time_s', math.nan):.3g} s", file=stdout)
     print(f"status: {res.status.message}", file=stdout)
-    if "e" in res.names:
-        met = res.metrics()
+    loops = _loops(res.names)
+    for label, err, ctl in loops:
+        met = res.metrics(error=err, control=ctl)
+        if label:
+            print(f"{label} ({err}, {ctl}):", file=stdout)
         width = max(len(k) for k in met)
         for k, v in met.items():
             print(f"  {k:<{width}} = {_fmt(v)}", file=stdout)
@@ -148,7 +163,10 @@ def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:
         stem = _stem(sc.scenario.name)
         try:
             d = res.save(args.out, stem=stem)
-            fig = res.plot()
+            if loops and loops[0][0]:  # MIMO: one error and one input axis per subsystem
+                fig = res.plot(*[e for _, e, _ in loops], *[c for _, _, c in loops])
+            else:
+                fig = res.plot()
             png = d / f"{stem}.png"
             fig.savefig(png, dpi=110)
             import matplotlib.pyplot as plt
@@ -273,6 +291,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("dynsurf: interrupted", file=stderr)
         return 130
+    except BrokenPipeError:  # e.g. `dynsurf list | head`: stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

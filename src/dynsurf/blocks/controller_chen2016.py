@@ -60,7 +60,10 @@ def aux_size(n: int) -> int:
     return 3 * n + 1
 
 
-@njit(cache=True)
+# Hot path of the closed loops: inlined by LLVM (forceinline) and compiled without reference
+# counting (_nrt=False; numba then refuses allocations and returned views), see
+# docs/performance.md.
+@njit(cache=True, forceinline=True, _nrt=False)
 def _nn_input(code: int, n: int, z: np.ndarray, yref: np.ndarray, e: float, ie: float,
               aux: np.ndarray) -> float:
     if code < 100:
@@ -76,7 +79,7 @@ def _nn_input(code: int, n: int, z: np.ndarray, yref: np.ndarray, e: float, ie: 
     return ie
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True, _nrt=False)
 def isdsc_law(n: int, z: np.ndarray, yref: np.ndarray, xc: np.ndarray, cp: np.ndarray,
               codes: np.ndarray, use_nn: bool, robust: bool, init: bool,
               dxc: np.ndarray, aux: np.ndarray, phi: np.ndarray) -> float:

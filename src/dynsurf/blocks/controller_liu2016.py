@@ -87,7 +87,7 @@ def cp_block(k: list[float], alpha: list[float], gamma: list[float], tau: list[f
     return [*k, *alpha, *gamma, *tau, *beta, *leakage, mu, c_bar, eps_eta, eta_tol]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _nn(x: np.ndarray, wo: int, theta: np.ndarray, to: int, ip: np.ndarray, nno: int,
         i: int) -> float:
     """Output ``ω̂_iᵀθ_i`` of the step-``i`` network (0-based ``i``; 0 without a network)."""
@@ -98,7 +98,7 @@ def _nn(x: np.ndarray, wo: int, theta: np.ndarray, to: int, ip: np.ndarray, nno:
     return linear_output(x[wo + lo : wo + hi], theta[to + lo : to + hi])  # eq. 10: ω̂ᵀθ
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _weight_law(x: np.ndarray, wo: int, theta: np.ndarray, to: int, ip: np.ndarray, nno: int,
                 i: int, gain: float, gamma: float, leak: float, dx: np.ndarray,
                 dwo: int) -> None:
@@ -107,16 +107,16 @@ def _weight_law(x: np.ndarray, wo: int, theta: np.ndarray, to: int, ip: np.ndarr
         dx[dwo + q] = gamma * (gain * theta[to + q] - leak * x[wo + q])  # eqs. 24, 34, 44
 
 
-@njit(cache=True)
-def liu_law(n: int, x: np.ndarray, xo: int, co: int, g: np.ndarray, d: np.ndarray, go: int,
-            z1: float, r: float, h: float, theta: np.ndarray, to: int, ip: np.ndarray, nno: int,
+@njit(cache=True, _nrt=False)
+def liu_law(n: int, x: np.ndarray, xo: int, co: int, w: np.ndarray, go: int, do: int,
+            to: int, ao: int, z1: float, r: float, h: float, ip: np.ndarray, nno: int,
             p: np.ndarray, cpo: int, variant: int, literal: bool, sign19: float, sign39: float,
-            init: bool, xhat1_from_z: bool, eta0: float, dx: np.ndarray, dco: int,
-            aux: np.ndarray, ao: int) -> int:
+            init: bool, xhat1_from_z: bool, eta0: float, dx: np.ndarray, dco: int) -> int:
     """Evaluate subsystem ``j``'s control ``v_j`` and controller-state derivatives.
 
-    Every array is read or written at an offset (no views are created: in the compiled loop a
-    view costs two atomic reference-count operations, which dominated the run time).
+    Every array is read or written at an offset and the work array ``w`` carries the gains,
+    disturbances, bases and outputs (in compiled code each array argument or view costs two
+    atomic reference-count operations, which dominated the run time).
 
     Parameters
     ----------
@@ -130,21 +130,19 @@ def liu_law(n: int, x: np.ndarray, xo: int, co: int, g: np.ndarray, d: np.ndarra
         ``x̂_i(0) = x_i(0)`` and ``x̂_n(0) = x_n(0) − eta0``.
     xo, co : int
         Offsets of the plant states and of the controller state in ``x``.
-    g, d : ndarray
-        Gains ``g_{j,i} = g[go + i − 1]`` and disturbances ``d_{j,i} = d[go + i − 1]`` at
-        ``(t, x)``.
-    go : int
-        Offset of subsystem ``j`` in ``g`` and ``d``.
+    w : ndarray
+        Work array holding the gains ``g_{j,i} = w[go + i − 1]`` and disturbances
+        ``d_{j,i} = w[do + i − 1]`` at ``(t, x)``, the basis vectors ``θ_{j,1..n}``
+        concatenated from ``w[to]`` on, and receiving the intermediate signals at
+        ``w[ao : ao + aux_size(n)]`` (module docstring).
+    go, do, to, ao : int
+        Offsets in ``w`` (above).
     z1, r, h : float
         Transformed error ``z_{j,1}`` (eq. 9), ``r_j`` (eq. 12), ``h_j`` (eq. 13); with PPC off
         ``e_j``, 1, ``ẏ_jd`` (spec §3.6).
-    theta : ndarray
-        Basis vectors ``θ_{j,1..n}`` concatenated from ``theta[to]`` on.
-    to : int
-        Offset of ``θ_{j,1}`` in ``theta``.
     ip : ndarray of int64
         ``ip[nno : nno + n + 1]`` are the cumulative node counts: network ``i`` is
-        ``theta[to + ip[nno + i − 1] : to + ip[nno + i]]``.
+        ``w[to + ip[nno + i − 1] : to + ip[nno + i]]``.
     nno : int
         Offset of the node counts in ``ip``.
     p : ndarray
@@ -168,16 +166,12 @@ def liu_law(n: int, x: np.ndarray, xo: int, co: int, g: np.ndarray, d: np.ndarra
         term is added by :func:`liu_law_input` once ``u`` is known).
     dco : int
         Offset of the controller derivative in ``dx``.
-    aux : ndarray
-        Receives the intermediate signals at ``aux[ao : ao + aux_size(n)]`` (module docstring).
-    ao : int
-        Offset in ``aux``.
 
     Returns
     -------
     int
         ``OK``, or ``SINGULAR`` when the literal law meets ``|η_n| <= η_tol``
-        (``aux[ao + AUX_ETA_N]`` holds ``η_n``).
+        (``w[ao + AUX_ETA_N]`` holds ``η_n``).
     """
     c = cpo
     o_al = c + n
@@ -196,16 +190,16 @@ def liu_law(n: int, x: np.ndarray, xo: int, co: int, g: np.ndarray, d: np.ndarra
     d_a = dco + n - 1
     d_xh = dco + 2 * n - 1
     d_w = dco + 3 * n
-    g1 = g[go]
+    g1 = w[go]
     # ---------------------------------------------------------------- Step j.1 (eqs. 15-24)
     s1 = z1  # spec §3.5 step j.1: s_{j,1} = z_{j,1}
-    nn1 = _nn(x, wo, theta, to, ip, nno, 0)
+    nn1 = _nn(x, wo, w, to, ip, nno, 0)
     xd = (-p[c] * s1 / r - nn1 + h) / g1  # eq. 16
     b = ao + AUX_STEP
-    aux[b + A_S] = s1
-    aux[b + A_NN] = nn1
-    aux[b + A_XD] = 0.0
-    aux[b + A_XCDOT] = 0.0
+    w[b + A_S] = s1
+    w[b + A_NN] = nn1
+    w[b + A_XD] = 0.0
+    w[b + A_XCDOT] = 0.0
     # ----------------------------------- filters and surfaces of steps 2..n (eqs. 17, 26-27)
     for i in range(1, n):  # 0-based step index i ↔ paper step i+1
         b = ao + AUX_STEP + AUX_STRIDE * i
@@ -213,14 +207,14 @@ def liu_law(n: int, x: np.ndarray, xo: int, co: int, g: np.ndarray, d: np.ndarra
             x[co + i - 1] = xd  # eqs. 17, 27: x^c(0) = x^d(0)
         xcdot = (xd - x[co + i - 1]) / p[o_al + i - 1]  # eqs. 17, 27: α ẋ^c + x^c = x^d
         dx[dco + i - 1] = xcdot
-        aux[b + A_XD] = xd
-        aux[b + A_XCDOT] = xcdot
+        w[b + A_XD] = xd
+        w[b + A_XCDOT] = xcdot
         s_i = x[xo + i] - x[co + i - 1]  # spec §3.5 steps j.i, j.n: s_{j,i} = x_{j,i} − x^c_{j,i}
-        aux[b + A_S] = s_i
-        nn_i = _nn(x, wo, theta, to, ip, nno, i)
-        aux[b + A_NN] = nn_i
+        w[b + A_S] = s_i
+        nn_i = _nn(x, wo, w, to, ip, nno, i)
+        w[b + A_NN] = nn_i
         if i < n - 1:
-            xd = (-p[c + i] * s_i - nn_i + xcdot) / g[go + i]  # eq. 26
+            xd = (-p[c + i] * s_i - nn_i + xcdot) / w[go + i]  # eq. 26
     # ------------------------------------------------ models: initial values (spec §3.7 item 4)
     if init:
         x[o_xh] = z1 if xhat1_from_z else x[xo]  # eq. 22 initial value
@@ -230,87 +224,87 @@ def liu_law(n: int, x: np.ndarray, xo: int, co: int, g: np.ndarray, d: np.ndarra
     # ------------------------ compensated and prediction errors (eqs. 20-21, 30-31, 40-41)
     for i in range(n):
         b = ao + AUX_STEP + AUX_STRIDE * i
-        aux[b + A_SIGMA] = aux[b + A_S] - x[o_a + i]  # eqs. 20, 30, 40: σ = s − a
+        w[b + A_SIGMA] = w[b + A_S] - x[o_a + i]  # eqs. 20, 30, 40: σ = s − a
         if i == 0:
-            aux[b + A_ETA] = z1 - x[o_xh]  # eq. 21: η_{j,1} = z_{j,1} − x̂_{j,1}
+            w[b + A_ETA] = z1 - x[o_xh]  # eq. 21: η_{j,1} = z_{j,1} − x̂_{j,1}
         else:
-            aux[b + A_ETA] = x[xo + i] - x[o_xh + i]  # eqs. 31, 41: η = x − x̂
-    sig1 = aux[ao + AUX_STEP + A_SIGMA]
-    eta1 = aux[ao + AUX_STEP + A_ETA]
+            w[b + A_ETA] = x[xo + i] - x[o_xh + i]  # eqs. 31, 41: η = x − x̂
+    sig1 = w[ao + AUX_STEP + A_SIGMA]
+    eta1 = w[ao + AUX_STEP + A_ETA]
     bn = ao + AUX_STEP + AUX_STRIDE * (n - 1)
-    s_n = aux[bn + A_S]
-    sig_n = aux[bn + A_SIGMA]
-    eta_n = aux[bn + A_ETA]
-    nn_n = aux[bn + A_NN]
-    xcdot_n = aux[bn + A_XCDOT]
-    aux[ao + AUX_ETA_N] = eta_n
+    s_n = w[bn + A_S]
+    sig_n = w[bn + A_SIGMA]
+    eta_n = w[bn + A_ETA]
+    nn_n = w[bn + A_NN]
+    xcdot_n = w[bn + A_XCDOT]
+    w[ao + AUX_ETA_N] = eta_n
     # ------------------------------------------------------------ compensating signals a_i
     b2 = ao + AUX_STEP + AUX_STRIDE
     # eq. 19: ȧ_1 = −k_1 z_1 + r g_1 a_2 ± 2r²σ_1 + r g_1 (x^c_2 − x^d_2)
     dx[d_a] = (-p[c] * z1 + r * g1 * x[o_a + 1] + sign19 * 2.0 * r * r * sig1
-               + r * g1 * (x[co] - aux[b2 + A_XD]))
+               + r * g1 * (x[co] - w[b2 + A_XD]))
     for i in range(1, n - 1):
         bi1 = ao + AUX_STEP + AUX_STRIDE * (i + 1)
-        gi = g[go + i]
+        gi = w[go + i]
         # eq. 29: ȧ_i = −k_i a_i + g_i a_{i+1} + g_i (x^c_{i+1} − x^d_{i+1})
         dx[d_a + i] = (-p[c + i] * x[o_a + i] + gi * x[o_a + i + 1]
-                       + gi * (x[co + i] - aux[bi1 + A_XD]))
+                       + gi * (x[co + i] - w[bi1 + A_XD]))
     if variant == PRINTED:
         dx[d_a + n - 1] = nn_n - xcdot_n + sign39 * p[c + n - 1] * sig_n  # eq. 39
     else:
         dx[d_a + n - 1] = 0.0  # spec §3.9: no compensating signal in the last step
     # ------------------------------------------------------- serial-parallel models x̂_i
     # eq. 22: dx̂_1/dt = r ω̂_1ᵀθ_1 + r g_1 x_2 + β_1 η_1 + r d_1
-    dx[d_xh] = r * nn1 + r * g1 * x[xo + 1] + p[o_be] * eta1 + r * d[go]
+    dx[d_xh] = r * nn1 + r * g1 * x[xo + 1] + p[o_be] * eta1 + r * w[do]
     for i in range(1, n - 1):
         bi = ao + AUX_STEP + AUX_STRIDE * i
         # eq. 32: dx̂_i/dt = ω̂_iᵀθ_i + g_i x_{i+1} + β_i η_i + d_i
-        dx[d_xh + i] = (aux[bi + A_NN] + g[go + i] * x[xo + i + 1] + p[o_be + i] * aux[bi + A_ETA]
-                        + d[go + i])
+        dx[d_xh + i] = (w[bi + A_NN] + w[go + i] * x[xo + i + 1] + p[o_be + i] * w[bi + A_ETA]
+                        + w[do + i])
     # eq. 42: dx̂_n/dt = ω̂_nᵀθ_n + β_n η_n + d_n   (+ g_n u, corrected: liu_law_input)
-    dx[d_xh + n - 1] = nn_n + p[o_be + n - 1] * eta_n + d[go + n - 1]
+    dx[d_xh + n - 1] = nn_n + p[o_be + n - 1] * eta_n + w[do + n - 1]
     # -------------------------------------------------------------------- weight laws
     # eq. 24: dω̂_1/dt = γ_1[(r σ_1 + τ_1 η_1) θ_1 − δ_1 ω̂_1]
-    _weight_law(x, wo, theta, to, ip, nno, 0, r * sig1 + p[o_ta] * eta1, p[o_ga], p[o_le], dx,
+    _weight_law(x, wo, w, to, ip, nno, 0, r * sig1 + p[o_ta] * eta1, p[o_ga], p[o_le], dx,
                 d_w)
     for i in range(1, n):
         bi = ao + AUX_STEP + AUX_STRIDE * i
         # eqs. 34, 44: dω̂_i/dt = γ_i[(σ_i + τ_i η_i) θ_i − δ_i ω̂_i]
-        _weight_law(x, wo, theta, to, ip, nno, i,
-                    aux[bi + A_SIGMA] + p[o_ta + i] * aux[bi + A_ETA], p[o_ga + i], p[o_le + i],
+        _weight_law(x, wo, w, to, ip, nno, i,
+                    w[bi + A_SIGMA] + p[o_ta + i] * w[bi + A_ETA], p[o_ga + i], p[o_le + i],
                     dx, d_w)
     # ------------------------------------------------------------------------ ρ̂ law
     tau_n = p[o_ta + n - 1]
-    gn = g[go + n - 1]
+    gn = w[go + n - 1]
     rho_hat = x[i_rho]
     # eq. 45: dρ̂/dt = μ[σ_n g_n c̄ + τ_n η_n g_n c̄ − ρ̂]
     dx[dco + 3 * n - 1] = mu * (sig_n * gn * c_bar + tau_n * eta_n * gn * c_bar - rho_hat)
     # ---------------------------------------------------------------------- control v_j
-    aux[ao + AUX_GUARD] = 0.0
+    w[ao + AUX_GUARD] = 0.0
     if variant == PRINTED:
         if literal:
             if not abs(eta_n) > eta_tol:
-                aux[ao + AUX_TERM] = np.nan
-                aux[ao + AUX_V] = np.nan
+                w[ao + AUX_TERM] = np.nan
+                w[ao + AUX_V] = np.nan
                 return SINGULAR
             term = sig_n * sig_n / (tau_n * eta_n)  # eq. 38, literal
         else:
             term = sig_n * sig_n * eta_n / (tau_n * (eta_n * eta_n + eps_eta))  # spec §3.7 item 1
             if eta_n * eta_n < eps_eta:
-                aux[ao + AUX_GUARD] = 1.0
+                w[ao + AUX_GUARD] = 1.0
     else:
         if n == 2:
             cross = r * g1 * s1  # spec §3.9: r_j g_{j,1} z_{j,1}
         else:
-            cross = g[go + n - 2] * aux[ao + AUX_STEP + AUX_STRIDE * (n - 2) + A_S]  # g s_{n−1}
+            cross = w[go + n - 2] * w[ao + AUX_STEP + AUX_STRIDE * (n - 2) + A_S]  # g s_{n−1}
         term = (-p[c + n - 1] * s_n - nn_n + xcdot_n - cross) / (gn * c_bar)  # spec §3.9
-    aux[ao + AUX_TERM] = term
+    w[ao + AUX_TERM] = term
     v = -rho_hat + term  # eq. 38 / spec §3.9
-    aux[ao + AUX_V] = v
+    w[ao + AUX_V] = v
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def liu_law_input(n: int, g: np.ndarray, go: int, u: float, variant: int, dx: np.ndarray,
                   dco: int) -> None:
     """Add the input term of the corrected last-step model once ``u_j`` is known.

@@ -28,7 +28,10 @@ FLEXIBLE_JOINT = 1
 CANONICAL_LINEAR = 2
 
 
-@njit(cache=True)
+# Hot path of the closed loops: inlined by LLVM (forceinline) and compiled without reference
+# counting (_nrt=False; numba then refuses allocations and returned views), see
+# docs/performance.md.
+@njit(cache=True, forceinline=True, _nrt=False)
 def plant_deriv(kind: int, t: float, x: np.ndarray, v: float, pp: np.ndarray,
                 dx: np.ndarray) -> None:
     """Write ``ẋ = f(t, x, v)`` into ``dx``.
@@ -73,7 +76,7 @@ def plant_deriv(kind: int, t: float, x: np.ndarray, v: float, pp: np.ndarray,
         dx[n - 1] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True, _nrt=False)
 def plant_canonical(kind: int, x: np.ndarray, pp: np.ndarray, z: np.ndarray) -> None:
     """Write the canonical coordinates ``z_1..z_n`` of state ``x`` into ``z``."""
     if kind == FLEXIBLE_JOINT:

@@ -63,7 +63,7 @@ EQ60_GAINS = ((1.0, 1.0), (1.0, 0.7), (1.0, 1.2))
 EQ60_DISTURBANCE = (0.1, 0.5, 0.5)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _factor(fn: int, arg: float) -> float:
     if fn == 0:
         return arg
@@ -78,7 +78,7 @@ def _factor(fn: int, arg: float) -> float:
     return abs(arg)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _terms_value(pp: np.ndarray, base: int, lo: int, hi: int, t: float, x: np.ndarray,
                  u: np.ndarray, nx: int) -> float:
     """Sum of the terms stored in ``pp[base + lo : base + hi]`` (``nx`` plant states)."""
@@ -109,7 +109,7 @@ def _terms_value(pp: np.ndarray, base: int, lo: int, hi: int, t: float, x: np.nd
     return total
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _header(pp: np.ndarray) -> tuple[int, int]:
     """``(m, nx)`` of a parameter block."""
     m = int(pp[0])
@@ -119,7 +119,7 @@ def _header(pp: np.ndarray) -> tuple[int, int]:
     return m, nx
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def mimo_gd(kind: int, t: float, x: np.ndarray, pp: np.ndarray, g: np.ndarray,
             d: np.ndarray) -> None:
     """Write the gains ``g_{j,i}(t, x)`` and disturbances ``d_{j,i}(t, x)`` (flat order).
@@ -157,7 +157,7 @@ def mimo_gd(kind: int, t: float, x: np.ndarray, pp: np.ndarray, g: np.ndarray,
                             t, x, x, nx)  # eq. 1: d_{j,i}
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def mimo_f(kind: int, t: float, x: np.ndarray, u: np.ndarray, pp: np.ndarray,
            f: np.ndarray) -> None:
     """Write the drift terms ``f_{j,i}(t, x, u)`` (flat order) into ``f``."""
@@ -183,7 +183,7 @@ def mimo_f(kind: int, t: float, x: np.ndarray, u: np.ndarray, pp: np.ndarray,
         f[k] = _terms_value(pp, base, int(pp[tab + k]), int(pp[tab + k + 1]), t, x, u, nx)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def mimo_deriv(kind: int, t: float, x: np.ndarray, u: np.ndarray, pp: np.ndarray,
                g: np.ndarray, d: np.ndarray, f: np.ndarray, dx: np.ndarray) -> None:
     """Write ``ẋ`` of every subsystem (P2 eq. 1) into ``dx``.

@@ -31,7 +31,10 @@ STEP = 1
 PIECEWISE_LINEAR = 2
 
 
-@njit(cache=True)
+# Hot path of the closed loops: inlined by LLVM (forceinline) and compiled without reference
+# counting (_nrt=False; numba then refuses allocations and returned views), see
+# docs/performance.md.
+@njit(cache=True, forceinline=True, _nrt=False)
 def reference_eval(kind: int, t: float, rp: np.ndarray, out: np.ndarray) -> None:
     """Write ``y_d(t)``, ``ẏ_d(t)`` and ``ÿ_d(t)`` into ``out[0:3]``.
 

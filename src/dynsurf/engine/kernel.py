@@ -8,14 +8,26 @@ the plant is integrated with RK4 under the held control in between.
 Signals are computed and recorded at accepted steps only, never inside stages.  Metrics are
 accumulated at every accepted step (:func:`dynsurf.metrics.acc_update`) whether or not the
 time series is kept, so a batch needs no memory proportional to the number of steps.
+
+Speed (docs/performance.md).  The step loop allocates nothing: all per-run memory is
+allocated once before it.  numba counts references (atomic increments and decrements) for
+every array argument and every view at every call of a compiled function, which cost more
+than the closed-loop arithmetic itself; so every array the loop hands down is
+:func:`borrowed` (same memory, no reference count), the family and block functions are
+compiled without reference counting (``_nrt=False``: numba then refuses any allocation or
+returned view in them) and inlined by LLVM (``forceinline``), and :func:`_sample` is inlined
+by numba so that its callees are not compiled twice.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic, overload
 
 from dynsurf.engine.dispatch import fam_control, fam_init, fam_rhs, fam_signals, fam_step_end
 from dynsurf.engine.layout import (
@@ -29,7 +41,45 @@ from dynsurf.engine.layout import (
 from dynsurf.metrics import acc_start, acc_update
 
 
-@njit(cache=True)
+def borrowed(a: np.ndarray) -> np.ndarray:
+    """The same array without reference counting (compiled code); ``a`` itself in Python.
+
+    The result must not outlive ``a``: the kernel only passes it down to functions that
+    return before it does.  Interpreted copies of the kernel (Python plants) call this
+    Python function, which returns its argument.
+    """
+    return a
+
+
+@intrinsic
+def _borrow(typingctx: Any, arr: types.Type) -> Any:
+    """An array struct with the data, shape and strides of ``arr`` and no meminfo."""
+    if not isinstance(arr, types.Array):
+        return None
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        src = context.make_array(sig.args[0])(context, builder, args[0])
+        out = context.make_array(sig.return_type)(context, builder)
+        out.meminfo = cgutils.get_null_value(out.meminfo.type)
+        out.parent = cgutils.get_null_value(out.parent.type)
+        out.nitems = src.nitems
+        out.itemsize = src.itemsize
+        out.data = src.data
+        out.shape = src.shape
+        out.strides = src.strides
+        return out._getvalue()
+
+    return arr(arr), codegen
+
+
+@overload(borrowed, inline="always")
+def _borrowed_ol(a):  # no annotations: numba compares them with the implementation's
+    if isinstance(a, types.Array):
+        return lambda a: _borrow(a)
+    return None
+
+
+@njit(cache=True, forceinline=True, _nrt=False)
 def _check_state(x: np.ndarray, bound: float, info: np.ndarray, t: float) -> int:
     for i in range(x.size):
         xi = x[i]
@@ -42,7 +92,7 @@ def _check_state(x: np.ndarray, bound: float, info: np.ndarray, t: float) -> int
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True, _nrt=False)
 def _check_signals(sig: np.ndarray, bound: float, info: np.ndarray, t: float) -> int:
     for i in range(sig.size):
         si = sig[i]
@@ -55,7 +105,7 @@ def _check_signals(sig: np.ndarray, bound: float, info: np.ndarray, t: float) ->
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", _nrt=False)
 def _sample(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             w: np.ndarray, k1: np.ndarray, ts: float, info: np.ndarray) -> int:
     """Sample instant: hold the control, then one Euler step of the controller states."""
@@ -108,16 +158,28 @@ def run_kernel(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray, t0
         Number of accepted steps.  ``info[0]`` holds the status code.
     """
     nx = x0.size
-    x = x0.copy()
-    m = m0.copy()
-    w = np.zeros(ip[IP_NW])
-    sig = np.zeros(ip[IP_NSIG])
-    sig_prev = np.zeros(ip[IP_NSIG])
-    k1 = np.empty(nx)
-    k2 = np.empty(nx)
-    k3 = np.empty(nx)
-    k4 = np.empty(nx)
-    xt = np.empty(nx)
+    nsig = ip[IP_NSIG]
+    # all per-run memory, allocated once; the step loop below allocates nothing
+    own_x = x0.copy()
+    own_m = m0.copy()
+    own_w = np.zeros(ip[IP_NW])
+    own_s = np.zeros((2, nsig))
+    own_k = np.empty((5, nx))
+    x = borrowed(own_x)
+    m = borrowed(own_m)
+    w = borrowed(own_w)
+    sig = borrowed(own_s[0])
+    sig_prev = borrowed(own_s[1])
+    k1 = borrowed(own_k[0])
+    k2 = borrowed(own_k[1])
+    k3 = borrowed(own_k[2])
+    k4 = borrowed(own_k[3])
+    xt = borrowed(own_k[4])
+    p = borrowed(p)
+    ip = borrowed(ip)
+    acc = borrowed(acc)
+    info = borrowed(info)
+    sig_rec = borrowed(sig_rec)
     ts = ts_steps * dt
     info[0] = OK
     info[1] = math.nan
@@ -165,11 +227,13 @@ def run_kernel(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray, t0
         st = _check_state(xt, bound, info, t_new)
         if st != OK:
             break
-        x[:] = xt
+        for j in range(nx):
+            x[j] = xt[j]
         st = fam_step_end(t_new, x, m, p, ip, w, sampled, info)
         if st != OK:
             break
-        sig_prev[:] = sig
+        for j in range(nsig):
+            sig_prev[j] = sig[j]
         st = fam_signals(t_new, x, m, p, ip, sig, w, sampled, info)
         if st == OK:
             st = _check_signals(sig, bound, info, t_new)
@@ -180,7 +244,8 @@ def run_kernel(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray, t0
             mi = metric_idx[j]
             acc_update(acc[j], t, sig_prev[mi], t_new, sig[mi], t_window)
         if record and done % rec_stride == 0:
-            sig_rec[n_rec, :] = sig
+            for j in range(nsig):
+                sig_rec[n_rec, j] = sig[j]
             n_rec += 1
     info[0] = st
     if st != OK and math.isnan(info[1]):

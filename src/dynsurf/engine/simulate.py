@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -123,30 +124,65 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
 
         kernel = interpreted_kernel(plant)
         engine = "interpreted (Python plant)"
-    s = sc.simulation
-    n_steps = s.n_steps
-    stride = s.record_every
-    n_rec = n_steps // stride + 1
-    sig_rec = np.zeros((n_rec if record else 1, int(packed.ip[IP_NSIG])))
+    ks = kernel_settings(sc)
+    sig_rec = np.zeros((ks.n_rec if record else 1, int(packed.ip[IP_NSIG])))
     midx = packed.metric_idx
     acc = np.zeros((midx.size, ACC_SIZE))
     info = np.zeros(4)
     x_end = np.zeros_like(packed.x0)
-    ts_steps = int(round(s.Ts / s.dt)) if s.timing == "sampled" else 1
-    tw = math.inf if s.t_window is None else s.t_window
     t_start = time.perf_counter()
-    done = kernel(packed.x0, packed.m0, packed.p, packed.ip, 0.0, s.dt, n_steps,
-                  s.timing == "sampled", ts_steps, stride, record, sig_rec, midx, tw, acc,
-                  s.divergence_bound, x_end, info)
+    done = kernel(packed.x0, packed.m0, packed.p, packed.ip, 0.0, ks.dt, ks.n_steps,
+                  ks.sampled, ks.ts_steps, ks.stride, record, sig_rec, midx, ks.t_window, acc,
+                  ks.bound, x_end, info)
     wall = time.perf_counter() - t_start
-    kept = done // stride + 1 if record else 1
-    t = np.arange(kept) * (stride * s.dt)
+    res = make_result(sc, packed, ks, done, sig_rec, acc, info, record, wall, engine)
+    return _finish(res, on_failure)
+
+
+@dataclass(frozen=True)
+class KernelSettings:
+    """The scalar arguments of :func:`~dynsurf.engine.kernel.run_kernel` for one scenario.
+
+    Shared by :func:`simulate` and :func:`dynsurf.engine.batch.simulate_batch`, so that a run
+    of a batch gets exactly the arguments of the same run made alone.
+    """
+
+    dt: float
+    n_steps: int
+    sampled: bool
+    ts_steps: int
+    stride: int
+    t_window: float
+    bound: float
+
+    @property
+    def n_rec(self) -> int:
+        """Rows of the recorded time series of a run that reaches its horizon."""
+        return self.n_steps // self.stride + 1
+
+
+def kernel_settings(sc: Scenario) -> KernelSettings:
+    """The kernel's scalar arguments for a fixed-step scenario."""
+    s = sc.simulation
+    return KernelSettings(
+        dt=s.dt, n_steps=s.n_steps, sampled=s.timing == "sampled",
+        ts_steps=int(round(s.Ts / s.dt)) if s.timing == "sampled" else 1,
+        stride=s.record_every, t_window=math.inf if s.t_window is None else s.t_window,
+        bound=s.divergence_bound)
+
+
+def make_result(sc: Scenario, packed: Packed, ks: KernelSettings, done: int,
+                sig_rec: np.ndarray, acc: np.ndarray, info: np.ndarray, record: bool,
+                wall: float, engine: str) -> Result:
+    """Assemble the :class:`Result` of one kernel run (copies what it keeps)."""
+    kept = done // ks.stride + 1 if record else 1
+    t = np.arange(kept) * (ks.stride * ks.dt)
     res = Result(t=t, data=sig_rec[:kept].copy(), names=list(packed.signal_names),
                  scenario=scenario_dict(sc), settings=_settings(sc, packed, wall, engine),
                  status=status_of(packed, info),
                  acc={name: acc[j].copy() for j, name in enumerate(packed.metric_signals)})
     res.settings["steps_done"] = int(done)
-    return _finish(res, on_failure)
+    return res
 
 
 def _simulate_adaptive(sc: Scenario, packed: Packed) -> Result:

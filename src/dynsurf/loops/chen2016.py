@@ -3,6 +3,12 @@
 State ``x = [plant state (nx_p), ∫e, β_2..β_n, Ŵ (q), ε̂_N]``; step memory ``m = [u_held]``
 (used in sampled timing only).  The family-specific part of ``ip`` (after the engine header)
 and the work array are laid out by :class:`dynsurf.loops.chen2016_pack.Chen2016Layout`.
+
+Two caches in the work array save evaluations without changing a single operation: the
+reference is evaluated once per distinct time (RK4 stages 2 and 3 share ``t + dt/2``), and the
+control law evaluated by :func:`signals` at an accepted point is reused by the next
+:func:`rhs` call at the same ``(t, x)`` (RK4 stage 1 of the next step), so a step costs four
+evaluations of the law, not five.  A zeroed work array has both caches empty.
 """
 
 from __future__ import annotations
@@ -36,21 +42,51 @@ I_USE_NN = IP_HEADER + 13
 I_ROBUST = IP_HEADER + 14
 I_CODES = IP_HEADER + 15  # q codes follow
 
-# work array: [z (n), yref (3), aux (3n+1), phi (q), u, v, scratch (controller-state size)]
+# work array: [z (n), yref (3), aux (3n+1), phi (q), u, v, scratch (controller-state size),
+#              cache: ref_ok, ref_t, ev_ok, ev_v, ev_t, ev_x (nx)]
+C_REF_OK = 0  # 1.0 when yref holds the reference at time ref_t
+C_REF_T = 1
+C_EV_OK = 2  # 1.0 when scratch and ev_v hold the (not held) law evaluated at (ev_t, ev_x)
+C_EV_V = 3
+C_EV_T = 4
+C_EV_X = 5
+CACHE_SIZE = 5  # plus nx
+
+# Speed (docs/performance.md): the functions below run several times per step.  They are
+# inlined by LLVM into the engine's dispatch functions (forceinline) and compiled without
+# reference counting (_nrt=False: they allocate nothing and return no array), because numba
+# would otherwise count references for every array argument and view at every call.
 
 
 def work_size(n: int, q: int, nx: int, nxp: int) -> int:
     """Size of the work array for order ``n``, ``q`` weights and ``nx`` states."""
-    return 4 * n + 6 + q + (nx - nxp)
+    return 4 * n + 6 + q + (nx - nxp) + CACHE_SIZE + nx
 
 
-@njit(cache=True)
-def _scratch(x: np.ndarray, ip: np.ndarray, w: np.ndarray) -> np.ndarray:
-    o = 4 * ip[I_N] + 6 + ip[I_Q]
-    return w[o : o + x.size - ip[I_NXP]]
+@njit(cache=True, forceinline=True, _nrt=False)
+def _scratch_off(ip: np.ndarray) -> int:
+    """Offset of the scratch block (controller-state derivatives) in the work array."""
+    return 4 * ip[I_N] + 6 + ip[I_Q]
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True, _nrt=False)
+def _cache_off(x: np.ndarray, ip: np.ndarray) -> int:
+    """Offset of the evaluation caches in the work array."""
+    return 4 * ip[I_N] + 6 + ip[I_Q] + x.size - ip[I_NXP]
+
+
+@njit(cache=True, forceinline=True, _nrt=False)
+def _law_cached(t: float, x: np.ndarray, w: np.ndarray, oc: int) -> bool:
+    """Whether the cached evaluation of the law is at exactly ``(t, x)``."""
+    hit = w[oc + C_EV_OK] == 1.0 and w[oc + C_EV_T] == t
+    j = 0
+    while hit and j < x.size:
+        hit = w[oc + C_EV_X + j] == x[j]
+        j += 1
+    return hit
+
+
+@njit(cache=True, forceinline=True, _nrt=False)
 def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
               w: np.ndarray, dxc: np.ndarray, use_held: bool, init: bool) -> float:
     """Compute the control at ``(t, x)``; fill the work array; return the applied ``v``."""
@@ -63,7 +99,12 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     aux = w[n + 3 : n + 3 + 3 * n + 1]
     phi = w[4 * n + 4 : 4 * n + 4 + q]
     plant_canonical(ip[I_PLANT_KIND], x[0:nxp], pp, z)
-    reference_eval(ip[I_REF_KIND], t, p[ip[I_REF_OFF] : ip[I_REF_OFF] + ip[I_REF_LEN]], yref)
+    oc = _cache_off(x, ip)
+    if not (w[oc + C_REF_OK] == 1.0 and w[oc + C_REF_T] == t):
+        reference_eval(ip[I_REF_KIND], t, p[ip[I_REF_OFF] : ip[I_REF_OFF] + ip[I_REF_LEN]],
+                       yref)
+        w[oc + C_REF_OK] = 1.0
+        w[oc + C_REF_T] = t
     u = isdsc_law(n, z, yref, x[nxp:], p[ip[I_CP_OFF] : ip[I_CP_OFF] + ip[I_CP_LEN]],
                   ip[I_CODES : I_CODES + q], ip[I_USE_NN] != 0, ip[I_ROBUST] != 0, init,
                   dxc, aux, phi)
@@ -75,55 +116,72 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     return v
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True, _nrt=False)
 def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
          w: np.ndarray, info: np.ndarray) -> int:
-    """Set ``β_i(0) = z̄_i(0)`` (P1 §Step 1–n) and the held control."""
-    dxc = _scratch(x, ip, w)
-    _evaluate(t, x, m, p, ip, w, dxc, False, True)
+    """Set ``β_i(0) = z̄_i(0)`` (P1 §Step 1–n) and the held control; empty the caches."""
+    oc = _cache_off(x, ip)
+    w[oc + C_REF_OK] = 0.0
+    w[oc + C_EV_OK] = 0.0
+    o = _scratch_off(ip)
+    _evaluate(t, x, m, p, ip, w, w[o : o + x.size - ip[I_NXP]], False, True)
     m[0] = w[4 * ip[I_N] + 4 + ip[I_Q]]
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True, _nrt=False)
 def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
         dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
-    """Closed-loop derivative ``dx = F(t, x)``."""
+    """Closed-loop derivative ``dx = F(t, x)`` (the law is reused if cached at ``(t, x)``)."""
     nxp = ip[I_NXP]
-    v = _evaluate(t, x, m, p, ip, w, dx[nxp:], use_held, False)
-    if use_held:
-        dx[nxp:] = 0.0
+    oc = _cache_off(x, ip)
+    if not use_held and _law_cached(t, x, w, oc):
+        v = w[oc + C_EV_V]
+        o = _scratch_off(ip)
+        for j in range(x.size - nxp):
+            dx[nxp + j] = w[o + j]
+    else:
+        v = _evaluate(t, x, m, p, ip, w, dx[nxp:], use_held, False)
+        if use_held:
+            dx[nxp:] = 0.0
     pp = p[ip[I_PLANT_OFF] : ip[I_PLANT_OFF] + ip[I_PLANT_LEN]]
     plant_deriv(ip[I_PLANT_KIND], t, x[0:nxp], v, pp, dx[0:nxp])
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True, _nrt=False)
 def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             w: np.ndarray, info: np.ndarray) -> int:
     """Sampled timing: compute and hold ``u`` at a sample instant."""
-    dxc = _scratch(x, ip, w)
-    _evaluate(t, x, m, p, ip, w, dxc, False, False)
+    w[_cache_off(x, ip) + C_EV_OK] = 0.0
+    o = _scratch_off(ip)
+    _evaluate(t, x, m, p, ip, w, w[o : o + x.size - ip[I_NXP]], False, False)
     m[0] = w[4 * ip[I_N] + 4 + ip[I_Q]]
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True, _nrt=False)
 def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
              w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Nothing to update: P1's actuator has no memory."""
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, forceinline=True, _nrt=False)
 def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Write the recorded signals (names in ``Chen2016Layout.signal_names``)."""
     n = ip[I_N]
     nxp = ip[I_NXP]
     q = ip[I_Q]
-    dxc = _scratch(x, ip, w)
-    v = _evaluate(t, x, m, p, ip, w, dxc, use_held, False)
+    o = _scratch_off(ip)
+    v = _evaluate(t, x, m, p, ip, w, w[o : o + x.size - nxp], use_held, False)
+    oc = _cache_off(x, ip)
+    w[oc + C_EV_OK] = 0.0 if use_held else 1.0
+    w[oc + C_EV_V] = v
+    w[oc + C_EV_T] = t
+    for j in range(x.size):
+        w[oc + C_EV_X + j] = x[j]
     aux = w[n + 3 : n + 3 + 3 * n + 1]
     sig[0] = w[0]  # y = z_1
     sig[1] = w[n]  # y_d

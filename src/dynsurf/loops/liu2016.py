@@ -168,7 +168,7 @@ BASE_SIGNALS = ("y", "y_d", "yd_dot", "e", "rho", "lower", "upper", "margin", "r
                 "min_rel_margin", "t_min_margin", "t_first_violation")
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _stop(info: np.ndarray, code: int, t: float, index: float, value: float) -> int:
     info[0] = code
     info[1] = t
@@ -177,7 +177,7 @@ def _stop(info: np.ndarray, code: int, t: float, index: float, value: float) -> 
     return code
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
               w: np.ndarray, dx: np.ndarray, use_held: bool, init: bool, jump: bool,
               info: np.ndarray) -> int:
@@ -189,11 +189,12 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     nxp = ip[I_NXP]
     nsub = ip[I_M]
     po = ip[I_PLANT_OFF]
-    g = w[ip[I_W_G] : ip[I_W_G] + nxp]
-    d = w[ip[I_W_D] : ip[I_W_D] + nxp]
+    wg = ip[I_W_G]
+    wd = ip[I_W_D]
     wu = ip[I_W_U]
     wv = ip[I_W_V]
-    mimo_gd(ip[I_PLANT_KIND], t, x, p[po : po + ip[I_PLANT_LEN]], g, d)  # known (spec §3.5)
+    mimo_gd(ip[I_PLANT_KIND], t, x, p[po : po + ip[I_PLANT_LEN]], w[wg : wg + nxp],
+            w[wd : wd + nxp])  # g, d known to the controller (spec §3.5)
     variant = ip[I_VARIANT]
     ppc_on = ip[I_PPC] != 0
     literal = ip[I_LITERAL] != 0
@@ -261,8 +262,9 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
             rbf_basis(w, p[c0 : c0 + nodes * dim].reshape((nodes, dim)), p[ip[ne + NET_WIDTH]],
                       ip[ne + NET_TSS] != 0, w[o : o + nodes])
         ao = ip[sb + S_AUX]
-        st = liu_law(n, x, xo, co, g, d, xo, z1, r, h, w, th0, ip, nno, p, ip[sb + S_CP],
-                     variant, literal, sign19, sign39, init, xhat1_z, p[pq + 6], dx, co, w, ao)
+        st = liu_law(n, x, xo, co, w, wg + xo, wd + xo, th0, ao, z1, r, h, ip, nno, p,
+                     ip[sb + S_CP], variant, literal, sign19, sign39, init, xhat1_z, p[pq + 6],
+                     dx, co)
         if st != OK:
             return _stop(info, SINGULAR, t, float(j + 1), w[ao + AUX_ETA_N])
         v = m[j * MS + M_VHELD] if use_held else w[ao + AUX_V]
@@ -282,11 +284,11 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
             u = backlash_step(uk, vk, v, p[hs], p[hs + 1], p[hs + 2])  # eq. 3, spec §3.9
         w[wu + j] = u
         w[wv + j] = v
-        liu_law_input(n, g, xo, u, variant, dx, co)
+        liu_law_input(n, w, wg + xo, u, variant, dx, co)
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _rhs_core(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
               dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Evaluate the controllers and the plant: the closed-loop derivative into ``dx``."""
@@ -303,7 +305,7 @@ def _rhs_core(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _cache_hit(t: float, x: np.ndarray, ip: np.ndarray, w: np.ndarray, use_held: bool) -> bool:
     """Whether ``w`` holds :func:`step_end`'s evaluation at exactly this ``(t, x, use_held)``."""
     c = ip[I_W_CACHE]
@@ -315,13 +317,7 @@ def _cache_hit(t: float, x: np.ndarray, ip: np.ndarray, w: np.ndarray, use_held:
     return True
 
 
-@njit(cache=True)
-def _dx_scratch(x: np.ndarray, ip: np.ndarray, w: np.ndarray) -> np.ndarray:
-    o = ip[I_W_DX]
-    return w[o : o + x.size]
-
-
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _track(t: float, m: np.ndarray, ip: np.ndarray, w: np.ndarray, first: bool) -> None:
     """Update the running margin statistics in ``m`` from the last evaluation."""
     for j in range(ip[I_M]):
@@ -340,21 +336,21 @@ def _track(t: float, m: np.ndarray, ip: np.ndarray, w: np.ndarray, first: bool) 
             m[o + M_TVIOL] = t
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _commit(m: np.ndarray, ip: np.ndarray, w: np.ndarray) -> None:
     for j in range(ip[I_M]):
         m[j * MS + M_U] = w[ip[I_W_U] + j]
         m[j * MS + M_V] = w[ip[I_W_V] + j]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
          w: np.ndarray, info: np.ndarray) -> int:
     """Complete ``x(0)`` (filters ``x^c(0) = x^d(0)``, models ``x̂(0)``) and the memory."""
     nsub = ip[I_M]
     m[nsub * MS] = t
     w[ip[I_W_CACHE]] = 0.0
-    st = _evaluate(t, x, m, p, ip, w, _dx_scratch(x, ip, w), False, True, True, info)
+    st = _evaluate(t, x, m, p, ip, w, w[ip[I_W_DX] : ip[I_W_DX] + x.size], False, True, True, info)
     if st != OK:
         return st
     _commit(m, ip, w)
@@ -365,7 +361,7 @@ def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
         dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Closed-loop derivative ``dx = F(t, x)`` with ``u`` from the hysteresis memory."""
@@ -385,12 +381,12 @@ def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
     return st
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             w: np.ndarray, info: np.ndarray) -> int:
     """Sampled timing: compute and hold every ``v_j`` at a sample instant."""
     w[ip[I_W_CACHE]] = 0.0
-    st = _evaluate(t, x, m, p, ip, w, _dx_scratch(x, ip, w), False, False, False, info)
+    st = _evaluate(t, x, m, p, ip, w, w[ip[I_W_DX] : ip[I_W_DX] + x.size], False, False, False, info)
     if st != OK:
         return st
     for j in range(ip[I_M]):
@@ -398,7 +394,7 @@ def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
              w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Commit the hysteresis state ``(u_{k+1}, v_{k+1})``, count guard steps, track margins.
@@ -427,13 +423,13 @@ def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarr
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Write the recorded signals (names in :func:`dynsurf.loops.liu2016_pack.signal_names`)."""
     if not _cache_hit(t, x, ip, w, use_held):
         w[ip[I_W_CACHE]] = 0.0
-        st = _evaluate(t, x, m, p, ip, w, _dx_scratch(x, ip, w), use_held, False, False, info)
+        st = _evaluate(t, x, m, p, ip, w, w[ip[I_W_DX] : ip[I_W_DX] + x.size], use_held, False, False, info)
         if st != OK:
             return st
     wu = ip[I_W_U]

@@ -238,6 +238,7 @@ def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None) -> 
     res = simulate(sc, on_failure="ignore")
     met = res.metrics()
     stored = thin(res)
+    q = quantities(sc, res)
     files: list[Path] = []
     if runs_dir is not None:
         d = Path(runs_dir)
@@ -245,6 +246,7 @@ def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None) -> 
         files.append(stored.to_csv(d / f"{spec.key}.csv"))
         meta = res.meta()
         meta["metrics"] = met
+        meta["quantities"] = q
         meta["stored_every_steps"] = stored.settings["thinned_by"]
         p = d / f"{spec.key}.json"
         p.write_text(json.dumps(json_clean(meta), indent=2, allow_nan=False), encoding="utf-8")
@@ -252,7 +254,7 @@ def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None) -> 
     return RunOutcome(spec=spec, horizon=sc.simulation.t_final, dt=sc.simulation.dt,
                       metrics=met, status_name=res.status.name,
                       status_message=res.status.message, ok=res.ok,
-                      quantities=quantities(sc, res), series=stored, files=files,
+                      quantities=q, series=stored, files=files,
                       wall=time.perf_counter() - t0)
 
 
@@ -670,6 +672,16 @@ def findings(outs: Outcomes) -> list[dict[str, Any]]:
                                                                       strict=True)},
                        f"ours S1 max |v| at {sweep[-1]:g} (unsaturated demand)":
                            _q(top, "max_abs_v")}})
+    s1s = [o for o in outs.all if o.spec.case == "fj-trapezoid" and o.spec.scheme == "S1"]
+    if s1s:
+        fs.append({
+            "id": "fj-trapezoid/NN-windup", "case": "fj-trapezoid",
+            "finding": "in the robot (r = (10, 10, 1, -1), φ ∈ (-1, 0)) the NN is not "
+                       "negligible; under the 75 N·m saturation its weights wind up",
+            "values": {**{f"S1 max |W^T phi| at {o.spec.v_max:g}": o.quantities["max_abs_nn"]
+                          for o in s1s},
+                       **{f"S1 |W| at T_f at {o.spec.v_max:g}": o.quantities["W_norm_end"]
+                          for o in s1s}}})
     cross = [o for o in outs.all if o.spec.case == "fj-trapezoid"]
     if any(o.spec.role == "cross" for o in cross):
         fs.append({

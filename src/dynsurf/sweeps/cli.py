@@ -75,10 +75,10 @@ def run_sweep_command(args: argparse.Namespace) -> int:
                         retries=args.retries, overrides=_overrides(args.set),
                         progress=not args.no_progress)
     except (SweepError, ScenarioError) as err:
-        print(f"dynsurf sweep: error: {err}", file=sys.stderr)
+        print(f"dynsurf: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("\ndynsurf sweep: interrupted; finished chunks are kept, rerun the same command "
+        print("\ndynsurf: interrupted; finished chunks are kept, rerun the same command "
               "to resume", file=sys.stderr)
         return 130
     counts = ", ".join(f"{v} {k}" for k, v in sorted(rep.status_counts.items())) or "none"
@@ -87,7 +87,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     if rep.failed:
         for f in rep.failed[:10]:
             print(f"chunk {f.index} failed: {f.message}", file=sys.stderr)
-        print(f"dynsurf sweep: {len(rep.failed)} chunk(s) not computed; rerun the same command "
+        print(f"dynsurf: {len(rep.failed)} chunk(s) not computed; rerun the same command "
               f"to retry them", file=sys.stderr)
         return 1
     print(f"summary: dynsurf sweep --summary {rep.out}")

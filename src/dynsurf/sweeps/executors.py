@@ -67,23 +67,40 @@ def _signal_series(res: Any, signals: list[str]) -> dict[str, np.ndarray]:
     return out
 
 
+def _run_chunk(scenarios: list[Any], record: bool, signals: list[str]) -> list[RunOut]:
+    """Run a chunk of scenarios in one batched, compiled, parallel call.
+
+    :func:`dynsurf.engine.batch.simulate_batch` gives every run the metrics, status and
+    series a run made alone would have (to the last bit); the per-run wall time is the
+    call's wall time divided by its runs.
+    """
+    from dynsurf.engine.batch import simulate_batch
+
+    br = simulate_batch(None, scenarios=scenarios, record=record)
+    wall = br.wall_time_s / max(1, len(scenarios))
+    return [RunOut(br.metrics[i], br.status[i], wall,
+                   series=_signal_series(br.results[i], signals) if record else None)
+            for i in range(len(scenarios))]
+
+
 def _run_one(sc: Any, record: bool, signals: list[str]) -> RunOut:
-    """One run through :func:`dynsurf.simulate`; any exception becomes an error row."""
+    """One run alone, when its chunk's batched call raised: any exception becomes its row.
+
+    A scenario the batch refuses (adaptive solver) runs through :func:`dynsurf.simulate`.
+    """
     from dynsurf.engine.simulate import simulate
 
     t0 = time.perf_counter()
     try:
+        return _run_chunk([sc], record, signals)[0]
+    except Exception:  # noqa: BLE001 - retried alone below
+        pass
+    try:
         res = simulate(sc, record=True, on_failure="ignore")
-        met = res.metrics()
         ser = _signal_series(res, signals) if record else None
-        return RunOut(met, res.status, time.perf_counter() - t0, series=ser)
+        return RunOut(res.metrics(), res.status, time.perf_counter() - t0, series=ser)
     except Exception as err:  # noqa: BLE001 - recorded in the run's row
         return RunOut({}, None, time.perf_counter() - t0, error=_one_line(err))
-
-
-def _run_chunk(scenarios: list[Any], record: bool, signals: list[str]) -> list[RunOut]:
-    """Run a chunk of scenarios (the batched call; one line to switch implementations)."""
-    return [_run_one(sc, record, signals) for sc in scenarios]
 
 
 def _status_columns(out: RunOut) -> tuple[str, int, float, str]:

@@ -413,10 +413,12 @@ def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> Load
         axes.append(ax)
         pts = ax.points()
         _check_path(src, f"grid[{i}].path", base, ax.path)
-        where = "values" if ax.values is not None else "range"
-        for j, v in enumerate(pts):
-            _check_value(src, f"grid[{i}].{where}" + (f"[{j}]" if where == "values" else ""),
-                         base, ax.path, v)
+        if ax.values is not None:
+            for j, v in enumerate(pts):
+                _check_value(src, f"grid[{i}].values[{j}]", base, ax.path, v)
+        else:  # a range is checked at its ends (schema limits are intervals)
+            for v in {pts[0], pts[-1]}:
+                _check_value(src, f"grid[{i}].range", base, ax.path, v)
     for i, pd in enumerate(spec.params):
         lo, hi = pd.distribution.support()
         probes = [v for v in (lo, hi) if math.isfinite(v)] or [pd.distribution.mean]

@@ -1,0 +1,431 @@
+"""Batched runs: many closed loops in one compiled, multi-threaded call.
+
+:func:`simulate_batch` packs every run (:func:`dynsurf.engine.simulate.pack`), groups the runs
+whose packed arrays have the same sizes, and runs each group in one compiled call that loops
+over the runs with ``numba.prange`` and calls the same :func:`~dynsurf.engine.kernel.run_kernel`
+as :func:`dynsurf.simulate` for every run.  Each run therefore performs the same operations in
+the same order as when it is run alone, and its metrics, status and final state are equal to
+the last bit (``tests/test_batch.py``).
+
+Without ``record`` a run keeps only its metric accumulators, status and final state: the
+memory of a batch does not grow with the number of steps.  :func:`monte_carlo` draws the
+parameters of a batch from simple distributions.
+
+Examples
+--------
+>>> import dynsurf as ds
+>>> base = ds.scenario("chen2016/smd-case1")                               # doctest: +SKIP
+>>> ovs = [{"actuator.v_max": v} for v in (10, 14, 18)]
+>>> br = ds.simulate_batch(base, ovs)                                      # doctest: +SKIP
+>>> br.to_pandas()[["actuator.v_max", "IAE", "status"]]                  # doctest: +SKIP
+>>> draws = {"plant.m": ("rel_uniform", -0.3, 0.3)}                      # ±30 %
+>>> mc = ds.monte_carlo(base, draws, n=1000, seed=1)                     # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from dynsurf.engine.kernel import run_kernel
+from dynsurf.engine.layout import ACC_SIZE, IP_NSIG
+from dynsurf.engine.packing import Packed
+from dynsurf.engine.simulate import KernelSettings, kernel_settings, make_result, pack, status_of
+from dynsurf.metrics import tracking_metrics
+from dynsurf.results.result import Result, Status
+from dynsurf.scenarios.loader import scenario_dict, with_overrides
+from dynsurf.scenarios.schema import Scenario
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+
+METRIC_NAMES = ("IAE", "ISDE", "IAV", "ISDV", "ISE", "ITAE", "max_abs_e", "RMS_e", "max_abs_v")
+DISTRIBUTIONS = ("uniform", "normal", "rel_uniform", "rel_normal")
+
+
+@njit(parallel=True, cache=True)
+def _run_group(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray,
+               dt: np.ndarray, n_steps: np.ndarray, sampled: np.ndarray, ts_steps: np.ndarray,
+               stride: np.ndarray, record: bool, sig_rec: np.ndarray, midx: np.ndarray,
+               t_window: np.ndarray, acc: np.ndarray, bound: np.ndarray, x_end: np.ndarray,
+               info: np.ndarray, done: np.ndarray) -> None:
+    """Run ``len(x0)`` closed loops, one :func:`run_kernel` call per run, in parallel.
+
+    Every argument is the per-run stack (first axis = run) of the argument of the same name
+    of :func:`run_kernel`; ``record`` is shared and ``done`` receives the accepted steps.
+    """
+    for i in prange(x0.shape[0]):
+        done[i] = run_kernel(x0[i], m0[i], p[i], ip[i], 0.0, dt[i], n_steps[i], sampled[i],
+                             ts_steps[i], stride[i], record, sig_rec[i], midx[i], t_window[i],
+                             acc[i], bound[i], x_end[i], info[i])
+
+
+@dataclass
+class BatchResult:
+    """Per-run outcome of :func:`simulate_batch`.
+
+    Attributes
+    ----------
+    metrics : list of dict
+        Per run, the dict of :meth:`Result.metrics` (IAE, ISDE, IAV, ISDV, ISE, ITAE, …),
+        computed from the engine's online accumulators over the computed part of the run.
+    status : list of Status
+        How each run ended.
+    final_state : list of ndarray
+        Last accepted closed-loop state of each run.
+    steps_done : ndarray of int
+        Accepted steps of each run.
+    overrides : list of dict
+        The overrides that made each run from the base scenario (empty dicts when the runs
+        were given as scenarios).
+    results : list of Result or None
+        Per-run time series, only with ``record=True``.
+    wall_time_s : float
+        Wall time of the whole call (packing and result assembly included).
+    kernel_time_s : float
+        Wall time spent in the compiled calls.
+    groups : int
+        Number of compiled calls (runs with different array sizes go to different calls).
+    workers : int
+        Threads used.
+    state_names : list of list of str
+        Names of the entries of each run's final state.
+    """
+
+    metrics: list[dict[str, float]]
+    status: list[Status]
+    final_state: list[np.ndarray]
+    steps_done: np.ndarray
+    overrides: list[dict[str, Any]]
+    results: list[Result] | None = None
+    wall_time_s: float = math.nan
+    kernel_time_s: float = math.nan
+    groups: int = 0
+    workers: int = 1
+    state_names: list[list[str]] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.metrics)
+
+    @property
+    def ok(self) -> np.ndarray:
+        """Boolean array: which runs reached their horizon."""
+        return np.array([s.ok for s in self.status], dtype=bool)
+
+    def metric(self, name: str) -> np.ndarray:
+        """One metric for every run, as an array (``nan`` where a run computed nothing)."""
+        if name not in METRIC_NAMES:
+            raise ValueError(f"metric must be one of {', '.join(METRIC_NAMES)} (got {name!r})")
+        return np.array([m[name] for m in self.metrics], dtype=float)
+
+    def to_records(self) -> list[dict[str, Any]]:
+        """One plain dict per run: ``run``, its overrides, the metrics and the status."""
+        out = []
+        for i, (ov, met, st) in enumerate(zip(self.overrides, self.metrics, self.status,
+                                              strict=True)):
+            rec: dict[str, Any] = {"run": i}
+            rec.update({k: _plain(v) for k, v in ov.items()})
+            rec.update(met)
+            rec.update(status=st.name, status_code=st.code, status_time=st.time,
+                       status_message=st.message, steps_done=int(self.steps_done[i]))
+            out.append(rec)
+        return out
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The records as a DataFrame, one row per run, indexed by ``run`` (needs pandas)."""
+        try:
+            import pandas as pd
+        except ImportError as err:  # pragma: no cover
+            raise ImportError("BatchResult.to_pandas needs pandas: pip install "
+                              "'dynsurf[pandas]'") from err
+        return pd.DataFrame.from_records(self.to_records()).set_index("run")
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _check_workers(workers: int | None) -> int:
+    top = int(numba.config.NUMBA_NUM_THREADS)
+    if workers is None:
+        return numba.get_num_threads()
+    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or not (
+            1 <= workers <= top):
+        raise ValueError(f"workers must be an integer in 1..{top} (got {workers!r})")
+    return int(workers)
+
+
+def _runs(base: Scenario | None, overrides: Sequence[dict[str, Any]] | None,
+          scenarios: Sequence[Scenario] | None) -> tuple[list[Scenario], list[dict[str, Any]]]:
+    if scenarios is not None:
+        if overrides is not None:
+            raise ValueError("give overrides or scenarios, not both")
+        scs = list(scenarios)
+        bad = [i for i, sc in enumerate(scs) if not isinstance(sc, Scenario)]
+        if bad:
+            raise ValueError(f"scenarios[{bad[0]}] must be a Scenario "
+                             f"(got {type(scs[bad[0]]).__name__})")
+        return scs, [{} for _ in scs]
+    if not isinstance(base, Scenario):
+        raise ValueError(f"base must be a Scenario (got {type(base).__name__})")
+    if overrides is None:
+        return [base], [{}]
+    ovs = [dict(ov) for ov in overrides]
+    return [with_overrides(base, ov, src=f"overrides[{i}]") if ov else base
+            for i, ov in enumerate(ovs)], ovs
+
+
+def _check_scenario(i: int, sc: Scenario) -> None:
+    if sc.simulation.solver != "rk4":
+        raise ValueError(f"run {i}: simulation.solver must be 'rk4' in a batch "
+                         f"(got {sc.simulation.solver!r})")
+    if getattr(sc.plant, "type", "") == "python":
+        raise ValueError(f"run {i}: plant.type 'python' needs ds.simulate(..., plant=...); "
+                         "a batch runs compiled plants only")
+
+
+def _group_key(pk: Packed, ks: KernelSettings, record: bool) -> tuple[Any, ...]:
+    key: tuple[Any, ...] = (pk.p.size, pk.ip.size, pk.x0.size, pk.m0.size, int(pk.ip[IP_NSIG]),
+                            tuple(pk.metric_idx.tolist()))
+    if record:
+        key += (ks.n_rec,)
+    return key
+
+
+def _metrics(acc: np.ndarray, packed: Packed, done: int, dt: float) -> dict[str, float]:
+    """The dict of :meth:`Result.metrics` from a run's accumulators."""
+    dur = float(done * dt)  # the span the accumulators cover (Result: t[-1] - t[0])
+    if not dur > 0 or "e" not in packed.metric_signals or "v" not in packed.metric_signals:
+        return dict.fromkeys(METRIC_NAMES, math.nan)
+    return tracking_metrics(acc[packed.metric_signals.index("e")],
+                            acc[packed.metric_signals.index("v")], dur)
+
+
+def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | None = None,
+                   *, scenarios: Sequence[Scenario] | None = None, record: bool = False,
+                   workers: int | None = None) -> BatchResult:
+    """Simulate many closed loops in compiled, parallel calls.
+
+    Parameters
+    ----------
+    base : Scenario
+        The scenario every run starts from.
+    overrides : list of dict, optional
+        One dict of dotted-path overrides per run (``{"actuator.v_max": 10,
+        "controller.k[0]": 12}``), as :meth:`Scenario.with_` takes them; any parameter may
+        differ (plant, gains, ``v_max``, initial state, reference, scheme, horizon …).
+        Default: the base scenario alone.
+    scenarios : list of Scenario, optional
+        The runs, given directly (then ``overrides`` must be omitted).
+    record : bool
+        Keep every run's time series (:attr:`BatchResult.results`).  Without it memory does
+        not grow with the number of steps.
+    workers : int, optional
+        Threads (``1 … numba.config.NUMBA_NUM_THREADS``); default numba's current setting.
+
+    Returns
+    -------
+    BatchResult
+
+    Raises
+    ------
+    ValueError
+        On an invalid override, a non-``rk4`` scenario, a Python plant or bad ``workers``.
+
+    Notes
+    -----
+    Runs are grouped by the sizes of their packed arrays; each group is one compiled call.
+    Each run calls the same kernel as :func:`dynsurf.simulate` with the same arguments, so its
+    metrics, status, final state and (recorded) signals equal those of the run made alone to
+    the last bit.  A run that diverges stops with its status; the others are unaffected.
+    For ``record_every > 1`` the metrics use every step (the accumulators), whereas
+    :meth:`Result.metrics` then integrates the recorded samples.
+    """
+    t_start = time.perf_counter()
+    nthreads = _check_workers(workers)
+    scs, ovs = _runs(base, overrides, scenarios)
+    for i, sc in enumerate(scs):
+        _check_scenario(i, sc)
+    packs = [pack(sc) for sc in scs]
+    kss = [kernel_settings(sc) for sc in scs]
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, (pk, ks) in enumerate(zip(packs, kss, strict=True)):
+        groups.setdefault(_group_key(pk, ks, record), []).append(i)
+    n = len(scs)
+    metrics: list[dict[str, float]] = [{} for _ in range(n)]
+    status: list[Status] = [Status() for _ in range(n)]
+    final: list[np.ndarray] = [np.zeros(0) for _ in range(n)]
+    steps = np.zeros(n, dtype=np.int64)
+    results: list[Result] | None = [None] * n if record else None  # type: ignore[list-item]
+    kernel_time = 0.0
+    old_threads = numba.get_num_threads()
+    numba.set_num_threads(nthreads)
+    try:
+        for idx in groups.values():
+            out = _run(packs, kss, idx, record)
+            kernel_time += out["wall"]
+            for j, i in enumerate(idx):
+                pk = packs[i]
+                done = int(out["done"][j])
+                steps[i] = done
+                final[i] = out["x_end"][j].copy()
+                status[i] = status_of(pk, out["info"][j])
+                metrics[i] = _metrics(out["acc"][j], pk, done, kss[i].dt)
+                if results is not None:
+                    results[i] = make_result(scs[i], pk, kss[i], done, out["sig_rec"][j],
+                                             out["acc"][j], out["info"][j], True,
+                                             out["wall"] / len(idx), "compiled (batch)")
+    finally:
+        numba.set_num_threads(old_threads)
+    return BatchResult(metrics=metrics, status=status, final_state=final, steps_done=steps,
+                       overrides=ovs, results=results, wall_time_s=time.perf_counter() - t_start,
+                       kernel_time_s=kernel_time, groups=len(groups), workers=nthreads,
+                       state_names=[list(pk.state_names) for pk in packs])
+
+
+def _run(packs: list[Packed], kss: list[KernelSettings], idx: list[int],
+         record: bool) -> dict[str, Any]:
+    """Stack the arrays of the runs ``idx`` (same sizes) and make one compiled call."""
+    g = len(idx)
+    pk0 = packs[idx[0]]
+    nsig = int(pk0.ip[IP_NSIG])
+    n_rec = kss[idx[0]].n_rec if record else 1
+    arr = {
+        "x0": np.stack([packs[i].x0 for i in idx]).astype(float),
+        "m0": np.stack([packs[i].m0 for i in idx]).astype(float),
+        "p": np.stack([packs[i].p for i in idx]).astype(float),
+        "ip": np.stack([packs[i].ip for i in idx]).astype(np.int64),
+        "midx": np.stack([packs[i].metric_idx for i in idx]).astype(np.int64),
+    }
+    ks = [kss[i] for i in idx]
+    dt = np.array([k.dt for k in ks], dtype=float)
+    n_steps = np.array([k.n_steps for k in ks], dtype=np.int64)
+    sampled = np.array([k.sampled for k in ks], dtype=np.bool_)
+    ts_steps = np.array([k.ts_steps for k in ks], dtype=np.int64)
+    stride = np.array([k.stride for k in ks], dtype=np.int64)
+    t_window = np.array([k.t_window for k in ks], dtype=float)
+    bound = np.array([k.bound for k in ks], dtype=float)
+    sig_rec = np.zeros((g, n_rec, nsig))
+    acc = np.zeros((g, arr["midx"].shape[1], ACC_SIZE))
+    x_end = np.zeros_like(arr["x0"])
+    info = np.zeros((g, 4))
+    done = np.zeros(g, dtype=np.int64)
+    old_chunk = numba.set_parallel_chunksize(1)  # dynamic: runs of unequal length balance
+    t0 = time.perf_counter()
+    try:
+        _run_group(arr["x0"], arr["m0"], arr["p"], arr["ip"], dt, n_steps, sampled, ts_steps,
+                   stride, record, sig_rec, arr["midx"], t_window, acc, bound, x_end, info,
+                   done)
+    finally:
+        numba.set_parallel_chunksize(old_chunk)
+    return {"wall": time.perf_counter() - t0, "done": done, "x_end": x_end, "info": info,
+            "acc": acc, "sig_rec": sig_rec}
+
+
+# ----------------------------------------------------------------------------- Monte Carlo
+_PATH = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
+
+
+def get_path(data: dict[str, Any], path: str) -> Any:
+    """The value at a dotted path such as ``controller.k[1]`` in a scenario mapping."""
+    node: Any = data
+    for part in path.split("."):
+        mt = _PATH.match(part)
+        if not mt or not isinstance(node, dict):
+            raise ValueError(f"draws: {path!r} is not a parameter path (e.g. 'plant.m', "
+                             "'controller.k[0]')")
+        key = mt.group(1)
+        if key not in node and key == "lambda_":
+            key = "lambda"
+        if key not in node:
+            raise ValueError(f"draws: {path!r} has no field {key!r}")
+        node = node[key]
+        for i in (int(s) for s in re.findall(r"\d+", mt.group(2))):
+            if not isinstance(node, list) or i >= len(node):
+                raise ValueError(f"draws: {path!r}: index {i} out of range")
+            node = node[i]
+    return node
+
+
+Draws = dict[str, tuple[str, float, float]] | Callable[[np.random.Generator, int],
+                                                        dict[str, Any]]
+
+
+def draw_overrides(base: Scenario, draws: Draws, n: int, seed: int | None) -> list[dict[str, Any]]:
+    """The ``n`` override dicts of a Monte Carlo study (see :func:`monte_carlo`)."""
+    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+        raise ValueError(f"n must be an integer ≥ 1 (got {n!r})")
+    rng = np.random.default_rng(seed)
+    if callable(draws):
+        return [dict(draws(rng, i)) for i in range(int(n))]
+    if not isinstance(draws, dict) or not draws:
+        raise ValueError("draws must be a non-empty dict {path: (distribution, a, b)} or a "
+                         "callable (rng, i) -> overrides")
+    data = scenario_dict(base)
+    cols: dict[str, np.ndarray] = {}
+    for path in sorted(draws):
+        spec = draws[path]
+        if not (isinstance(spec, tuple | list) and len(spec) == 3):
+            raise ValueError(f"draws[{path!r}] must be (distribution, a, b) (got {spec!r})")
+        dist, a, b = spec[0], float(spec[1]), float(spec[2])
+        if dist not in DISTRIBUTIONS:
+            raise ValueError(f"draws[{path!r}]: distribution must be one of "
+                             f"{', '.join(DISTRIBUTIONS)} (got {dist!r})")
+        if dist in ("uniform", "rel_uniform") and not a <= b:
+            raise ValueError(f"draws[{path!r}]: {dist} needs a <= b (got a={a}, b={b})")
+        if dist in ("normal", "rel_normal") and not b >= 0:
+            raise ValueError(f"draws[{path!r}]: {dist} needs a standard deviation b >= 0 "
+                             f"(got {b})")
+        nominal = get_path(data, path) if dist.startswith("rel_") else 0.0
+        if dist.startswith("rel_") and not isinstance(nominal, int | float):
+            raise ValueError(f"draws[{path!r}]: {dist} needs a numeric nominal value "
+                             f"(got {nominal!r})")
+        if dist == "uniform":
+            cols[path] = rng.uniform(a, b, n)
+        elif dist == "normal":
+            cols[path] = rng.normal(a, b, n)
+        elif dist == "rel_uniform":
+            cols[path] = float(nominal) * (1.0 + rng.uniform(a, b, n))
+        else:
+            cols[path] = float(nominal) * (1.0 + rng.normal(a, b, n))
+    return [{p: float(c[i]) for p, c in cols.items()} for i in range(int(n))]
+
+
+def monte_carlo(base: Scenario, draws: Draws, n: int, seed: int | None = None, *,
+                record: bool = False, workers: int | None = None) -> BatchResult:
+    """A Monte Carlo study: ``n`` runs of ``base`` with parameters drawn at random.
+
+    Parameters
+    ----------
+    base : Scenario
+        The nominal scenario.
+    draws : dict or callable
+        ``{path: (distribution, a, b)}`` with distribution ``"uniform"`` (bounds ``a, b``),
+        ``"normal"`` (mean ``a``, standard deviation ``b``), ``"rel_uniform"`` (nominal ×
+        ``(1 + U(a, b))``, e.g. ``("rel_uniform", -0.3, 0.3)`` for ±30 %) or ``"rel_normal"``
+        (nominal × ``(1 + N(a, b))``); paths are drawn in sorted order from one generator.
+        Or a callable ``(rng, i) -> overrides`` for anything else.
+    n : int
+        Number of runs.
+    seed : int, optional
+        Seed of :func:`numpy.random.default_rng`; the same seed gives the same runs.
+    record, workers
+        As in :func:`simulate_batch`.
+
+    Returns
+    -------
+    BatchResult
+        ``overrides`` holds the drawn values of every run.
+    """
+    return simulate_batch(base, draw_overrides(base, draws, n, seed), record=record,
+                          workers=workers)

@@ -1,0 +1,97 @@
+"""The shipped P2 scenario and the ``reproduce liu2016`` study."""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+import dynsurf as ds
+from dynsurf.studies import liu2016 as study
+from dynsurf.studies.common import P2_COLUMNS, write_metrics_csv
+
+
+def test_scenario_holds_the_parameter_sheet():
+    sc = ds.scenario("liu2016/mimo3")
+    c = sc.controller
+    assert sc.plant.type == "liu2016_eq60" and sc.plant.orders == [2, 2, 2]
+    assert sc.plant.x0 == [[1.0, -1.0], [0.5, -0.5], [0.5, 1.0]]
+    assert [s.k for s in c.subsystems] == [[15.0, 15.0], [12.0, 12.0], [20.0, 20.0]]
+    assert [s.alpha for s in c.subsystems] == [[0.005], [0.005], [0.01]]
+    assert [s.gamma for s in c.subsystems] == [3.0, 3.0, 1.0]
+    assert [s.mu for s in c.subsystems] == [1.0, 1.0, 0.8]
+    assert [s.beta for s in c.subsystems] == [[5.0, 5.0], [4.0, 4.0], [1.0, 1.0]]
+    assert [s.rho_hat0 for s in c.subsystems] == [0.1, 0.0, 0.4]
+    ppc = [(s.ppc.rho0, s.ppc.rho_inf, s.ppc.l, s.ppc.delta) for s in c.subsystems]
+    assert ppc == [(9.3, 0.35, 2.0, 0.8), (9.5, 0.55, 2.0, 0.85), (1.6, 0.1, 1.0, 0.8)]
+    nets = [[n for n in s.networks if n.step == 2][0] for s in c.subsystems]
+    assert [n.centres().shape for n in nets] == [(12, 2), (18, 5), (20, 8)]
+    assert [n.width for n in nets] == [4.0, 5.0, 1.67]
+    assert [n.W0 for n in nets] == [0.2, 0.1, 0.5]
+    assert (sc.actuator.c, sc.actuator.xi, sc.actuator.B) == (3.1635, 5.0, 0.345)
+    assert sc.simulation.t_final == 15.0
+    # every unknown carries its tag and note (spec §0)
+    prov = sc.provenance
+    for path, tag in [("controller.law", "inferred"), ("controller.eps_eta", "unknown"),
+                      ("controller.subsystems[0].leakage", "unknown"),
+                      ("controller.subsystems[2].ppc.l", "inferred"),
+                      ("actuator.u0", "unknown"), ("simulation.dt", "unknown")]:
+        assert prov[path]["tag"] == tag and prov[path]["note"]
+
+
+def test_reference_values_at_zero():
+    sc = ds.scenario("liu2016/mimo3")
+    r = ds.simulate(sc.with_(**{"simulation.t_final": 3e-4, "controller.variant": "corrected"}))
+    # y_1d = 0.5 sin 2πt, y_2d = 0.8 sin πt, y_3d = sin πt + cos πt; e(0) = (1, 0.5, −0.5)
+    assert [r[f"y_d{j}"][0] for j in (1, 2, 3)] == pytest.approx([0.0, 0.0, 1.0])
+    assert [r[f"yd_dot{j}"][0] for j in (1, 2, 3)] == pytest.approx(
+        [math.pi, 0.8 * math.pi, math.pi])
+    assert [r[f"e{j}"][0] for j in (1, 2, 3)] == pytest.approx([1.0, 0.5, -0.5])
+    # bounds from the sign of e(0): (−δς, ς) for j = 1, 2 and (−ς, δς) for j = 3
+    assert r["lower1"][0] == pytest.approx(-0.8 * 9.3) and r["upper1"][0] == pytest.approx(9.3)
+    assert r["lower3"][0] == pytest.approx(-1.6) and r["upper3"][0] == pytest.approx(0.8 * 1.6)
+
+
+def test_quick_reproduce_writes_rows_figures_and_series(tmp_path):
+    seen = []
+    out = study.reproduce(tmp_path, seen.append, quick=True)
+    assert len(seen) == study.planned_runs() == 4
+    assert len(out.rows) == 12
+    schemes = {r["scheme"] for r in out.rows}
+    assert schemes == {"liu2016", "liu2016-corrected", "liu2016-noppc",
+                       "liu2016-corrected-noppc"}
+    for r in out.rows:
+        assert r["study"] == "liu2016" and r["subsystem"] in (1, 2, 3)
+        for col in P2_COLUMNS:
+            assert col in r
+        assert r["t_first_violation"] is None or r["t_first_violation"] >= 0
+    for name in ("liu2016_errors.png", "liu2016-corrected_inputs.png",
+                 "liu2016-corrected_ppc_vs_noppc.png"):
+        assert (tmp_path / "liu2016" / "figures" / name).stat().st_size > 1000
+    series = np.genfromtxt(tmp_path / "liu2016" / "runs" / "liu2016-corrected.csv",
+                           delimiter=",", names=True)
+    assert "margin3" in series.dtype.names and series["t"][-1] == pytest.approx(0.5)
+    path = write_metrics_csv(out.rows, tmp_path / "metrics.csv")
+    with path.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 12 and rows[0]["study"] == "liu2016"
+    assert "min margin" in out.text and "liu2016-corrected" in out.text
+
+
+@pytest.mark.slow
+def test_full_study_outcomes(tmp_path):
+    """The measured outcome documented in docs/reproduction_liu2016.md (spec §3.9)."""
+    out = study.reproduce(tmp_path)
+    rows = {(r["scheme"], r["subsystem"]): r for r in out.rows}
+    # the printed law fails within the first 0.35 s, e3 reaching its upper bound 0.8ς3
+    assert rows[("liu2016", 3)]["t_end"] < 0.35
+    assert rows[("liu2016", 3)]["min_rel_margin"] < 0.01
+    # the corrected law stays strictly inside all bounds over the 15 s
+    for j in (1, 2, 3):
+        r = rows[("liu2016-corrected", j)]
+        assert r["t_end"] == 15.0 and r["t_first_violation"] is None and r["min_margin"] > 0
+    # without PPC: the printed law leaves every bound within 1 s, the corrected one leaves
+    # subsystem 3's after a few seconds
+    for j in (1, 2, 3):
+        assert rows[("liu2016-noppc", j)]["t_first_violation"] < 1.0
+    assert 2.0 < rows[("liu2016-corrected-noppc", 3)]["t_first_violation"] < 6.0
