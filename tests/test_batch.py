@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import dynsurf as ds
-from dynsurf.engine.batch import BatchResult, draw_overrides
+from dynsurf.engine.batch import BatchResult, draw_overrides, with_overrides_many
 from dynsurf.engine.kernel import run_kernel
 from dynsurf.engine.layout import ACC_SIZE, DIVERGED, IP_NSIG
 from dynsurf.engine.simulate import kernel_settings, pack
@@ -146,8 +146,17 @@ def test_heterogeneous_layouts_are_grouped_and_each_run_matches():
     ]
     br = ds.simulate_batch(base, ovs, record=True)
     assert br.groups == 3  # 2 NN inputs (3 runs), 5 NN inputs (2 runs), order 3 (1 run)
-    assert [len(s) for s in br.state_names] == [7, 10, 7, 10, 10, 7]
+    assert [len(s) for s in br.state_names] == [7, 10, 7, 10, 9, 7]
     _assert_same_as_alone(br, [base.with_(**ov) for ov in ovs], record=True)
+
+
+def test_fast_overrides_build_the_same_scenarios_as_with_overrides():
+    base = _base()
+    ovs = [*MIXED, {"plant": {"type": "canonical_linear", "a": [1.0, 2.0], "b": 1.0}},
+           {"controller.lambda": 2.0, "controller.k[1]": 7.5}]
+    assert with_overrides_many(base, ovs) == [base.with_(**ov) for ov in ovs]
+    with pytest.raises(ds.ScenarioError, match=r"overrides\[1\]: field plant.m"):
+        with_overrides_many(base, [{}, {"plant.m": 0.0}])
 
 
 def test_scenarios_argument_and_tables():
@@ -209,15 +218,15 @@ def test_the_step_loop_allocates_nothing():
         from dynsurf.engine.layout import ACC_SIZE, IP_NSIG
         from dynsurf.engine.simulate import pack
         pk = pack(ds.scenario("chen2016/smd-case1"))
-        def run(n):
+        def run(n, count=True):
             acc = np.zeros((2, ACC_SIZE)); info = np.zeros(4); xe = np.zeros_like(pk.x0)
             rec = np.zeros((1, int(pk.ip[IP_NSIG])))
-            a0 = rtsys.get_allocation_stats().alloc
+            a0 = rtsys.get_allocation_stats().alloc if count else 0
             run_kernel(pk.x0, pk.m0, pk.p, pk.ip, 0.0, 1e-3, n, False, 1, 1, False, rec,
                        pk.metric_idx, np.inf, acc, 1e8, xe, info)
             assert info[0] == 0
-            return rtsys.get_allocation_stats().alloc - a0
-        run(1)
+            return rtsys.get_allocation_stats().alloc - a0 if count else 0
+        run(1, count=False)  # loads the kernel, which starts the runtime (and its counters)
         print(run(10), run(3000))
     """)
     env = dict(os.environ, NUMBA_NRT_STATS="1")

@@ -80,7 +80,7 @@ def test_quick_reproduce_writes_rows_figures_and_series(tmp_path):
 
 @pytest.mark.slow
 def test_full_study_outcomes(tmp_path):
-    """The measured outcome documented in docs/reproduction_liu2016.md (spec §3.9)."""
+    """The measured outcome documented in docs/reproduction.md (P2 section) (spec §3.9)."""
     out = study.reproduce(tmp_path)
     rows = {(r["scheme"], r["subsystem"]): r for r in out.rows}
     # the printed law fails within the first 0.35 s, e3 reaching its upper bound 0.8ς3

@@ -56,3 +56,13 @@ def test_plot_returns_a_figure(res, tmp_path):
 def test_rerun_from_saved_scenario_is_identical(res):
     again = ds.simulate(ds.from_dict(res.scenario))
     assert np.array_equal(again.data, res.data)
+
+
+def test_metrics_without_time_series_come_from_the_online_accumulators(res):
+    sc = ds.from_dict(res.scenario)
+    lean = ds.simulate(sc, record=False)
+    assert lean.t.size == 1
+    assert lean.metrics() == res.metrics()
+    thin = ds.simulate(sc.with_(**{"simulation.record_every": 10}))
+    assert thin.t.size == (res.t.size - 1) // 10 + 1
+    assert thin.metrics() == res.metrics()  # every step counts, recorded or not

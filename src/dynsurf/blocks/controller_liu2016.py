@@ -41,9 +41,9 @@ Variants (flags of the same law)
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from dynsurf.blocks.approximators import linear_output
+from dynsurf.blocks.plants_mimo import njit_norc
 from dynsurf.engine.layout import OK, SINGULAR
 
 PRINTED = 0
@@ -87,7 +87,7 @@ def cp_block(k: list[float], alpha: list[float], gamma: list[float], tau: list[f
     return [*k, *alpha, *gamma, *tau, *beta, *leakage, mu, c_bar, eps_eta, eta_tol]
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _nn(x: np.ndarray, wo: int, theta: np.ndarray, to: int, ip: np.ndarray, nno: int,
         i: int) -> float:
     """Output ``ω̂_iᵀθ_i`` of the step-``i`` network (0-based ``i``; 0 without a network)."""
@@ -98,7 +98,7 @@ def _nn(x: np.ndarray, wo: int, theta: np.ndarray, to: int, ip: np.ndarray, nno:
     return linear_output(x[wo + lo : wo + hi], theta[to + lo : to + hi])  # eq. 10: ω̂ᵀθ
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _weight_law(x: np.ndarray, wo: int, theta: np.ndarray, to: int, ip: np.ndarray, nno: int,
                 i: int, gain: float, gamma: float, leak: float, dx: np.ndarray,
                 dwo: int) -> None:
@@ -107,7 +107,7 @@ def _weight_law(x: np.ndarray, wo: int, theta: np.ndarray, to: int, ip: np.ndarr
         dx[dwo + q] = gamma * (gain * theta[to + q] - leak * x[wo + q])  # eqs. 24, 34, 44
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def liu_law(n: int, x: np.ndarray, xo: int, co: int, w: np.ndarray, go: int, do: int,
             to: int, ao: int, z1: float, r: float, h: float, ip: np.ndarray, nno: int,
             p: np.ndarray, cpo: int, variant: int, literal: bool, sign19: float, sign39: float,
@@ -304,7 +304,7 @@ def liu_law(n: int, x: np.ndarray, xo: int, co: int, w: np.ndarray, go: int, do:
     return OK
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def liu_law_input(n: int, g: np.ndarray, go: int, u: float, variant: int, dx: np.ndarray,
                   dco: int) -> None:
     """Add the input term of the corrected last-step model once ``u_j`` is known.

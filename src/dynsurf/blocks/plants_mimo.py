@@ -54,6 +54,26 @@ from numba import njit
 LIU2016_EQ60 = 0
 COUPLED_TERMS = 1
 
+
+def _make_njit_norc():  # noqa: ANN202
+    """``njit(cache=True)`` without NRT reference counting, if this numba offers it.
+
+    Each array argument or view costs compiled code two atomic reference-count operations;
+    in P2's closed loop they were half the run time.  The functions decorated with
+    :data:`njit_norc` never allocate, and every array they touch is owned by the caller for
+    the whole call, so the counting is not needed.  ``_nrt`` is an internal numba option:
+    without it the decorator falls back to plain ``njit(cache=True)`` (slower, same results).
+    """
+    try:
+        deco = njit(cache=True, _nrt=False)
+    except (KeyError, TypeError, ValueError):  # pragma: no cover - numba without the option
+        return njit(cache=True)
+    return deco
+
+
+#: Decorator of the hot, allocation-free functions of P2's loop (see :func:`_make_njit_norc`).
+njit_norc = _make_njit_norc()
+
 #: Elementary functions of a factor, by code.
 FN_CODES: dict[str, int] = {"id": 0, "sin": 1, "cos": 2, "tanh": 3, "exp": 4, "abs": 5}
 
@@ -63,7 +83,7 @@ EQ60_GAINS = ((1.0, 1.0), (1.0, 0.7), (1.0, 1.2))
 EQ60_DISTURBANCE = (0.1, 0.5, 0.5)
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _factor(fn: int, arg: float) -> float:
     if fn == 0:
         return arg
@@ -78,7 +98,7 @@ def _factor(fn: int, arg: float) -> float:
     return abs(arg)
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _terms_value(pp: np.ndarray, base: int, lo: int, hi: int, t: float, x: np.ndarray,
                  u: np.ndarray, nx: int) -> float:
     """Sum of the terms stored in ``pp[base + lo : base + hi]`` (``nx`` plant states)."""
@@ -109,7 +129,7 @@ def _terms_value(pp: np.ndarray, base: int, lo: int, hi: int, t: float, x: np.nd
     return total
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _header(pp: np.ndarray) -> tuple[int, int]:
     """``(m, nx)`` of a parameter block."""
     m = int(pp[0])
@@ -119,7 +139,7 @@ def _header(pp: np.ndarray) -> tuple[int, int]:
     return m, nx
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def mimo_gd(kind: int, t: float, x: np.ndarray, pp: np.ndarray, g: np.ndarray,
             d: np.ndarray) -> None:
     """Write the gains ``g_{j,i}(t, x)`` and disturbances ``d_{j,i}(t, x)`` (flat order).
@@ -157,7 +177,7 @@ def mimo_gd(kind: int, t: float, x: np.ndarray, pp: np.ndarray, g: np.ndarray,
                             t, x, x, nx)  # eq. 1: d_{j,i}
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def mimo_f(kind: int, t: float, x: np.ndarray, u: np.ndarray, pp: np.ndarray,
            f: np.ndarray) -> None:
     """Write the drift terms ``f_{j,i}(t, x, u)`` (flat order) into ``f``."""
@@ -183,7 +203,7 @@ def mimo_f(kind: int, t: float, x: np.ndarray, u: np.ndarray, pp: np.ndarray,
         f[k] = _terms_value(pp, base, int(pp[tab + k]), int(pp[tab + k + 1]), t, x, u, nx)
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def mimo_deriv(kind: int, t: float, x: np.ndarray, u: np.ndarray, pp: np.ndarray,
                g: np.ndarray, d: np.ndarray, f: np.ndarray, dx: np.ndarray) -> None:
     """Write ``ẋ`` of every subsystem (P2 eq. 1) into ``dx``.

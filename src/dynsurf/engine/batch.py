@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numba
 import numpy as np
 from numba import njit, prange
+from pydantic import ValidationError
 
 from dynsurf.engine.kernel import run_kernel
 from dynsurf.engine.layout import ACC_SIZE, IP_NSIG
@@ -41,7 +42,13 @@ from dynsurf.engine.packing import Packed
 from dynsurf.engine.simulate import KernelSettings, kernel_settings, make_result, pack, status_of
 from dynsurf.metrics import tracking_metrics
 from dynsurf.results.result import Result, Status
-from dynsurf.scenarios.loader import scenario_dict, with_overrides
+from dynsurf.scenarios.loader import (
+    ScenarioError,
+    format_validation_error,
+    scenario_dict,
+    set_path,
+    with_overrides,
+)
 from dynsurf.scenarios.schema import Scenario
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -181,8 +188,49 @@ def _runs(base: Scenario | None, overrides: Sequence[dict[str, Any]] | None,
     if overrides is None:
         return [base], [{}]
     ovs = [dict(ov) for ov in overrides]
-    return [with_overrides(base, ov, src=f"overrides[{i}]") if ov else base
-            for i, ov in enumerate(ovs)], ovs
+    return with_overrides_many(base, ovs), ovs
+
+
+def _copy_plain(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _copy_plain(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_copy_plain(v) for v in obj]
+    return obj
+
+
+def _has_table(v: Any) -> bool:
+    return isinstance(v, dict) or (isinstance(v, list) and any(_has_table(x) for x in v))
+
+
+def with_overrides_many(base: Scenario, overrides: Sequence[dict[str, Any]]) -> list[Scenario]:
+    """``[with_overrides(base, ov) for ov in overrides]``, about three times faster.
+
+    The base scenario is dumped once and its plain mapping copied per run, instead of being
+    dumped, deep-copied and scanned for provenance tables per run; validation is the same
+    (:meth:`Scenario.model_validate`, one-line :class:`ScenarioError`).  An override whose
+    value is a table (which may carry ``{value, tag, note}``) goes through
+    :func:`~dynsurf.scenarios.loader.with_overrides` itself.
+    """
+    data = scenario_dict(base)
+    out: list[Scenario] = []
+    for i, ov in enumerate(overrides):
+        src = f"overrides[{i}]"
+        if not ov:
+            out.append(base)
+        elif any(_has_table(v) for v in ov.values()):
+            out.append(with_overrides(base, ov, src=src))
+        else:
+            d = _copy_plain(data)
+            for path, value in ov.items():
+                set_path(d, path, value)
+            d["provenance"] = {}
+            try:
+                sc = Scenario.model_validate(d)
+            except ValidationError as err:
+                raise ScenarioError(format_validation_error(err, src)) from None
+            out.append(sc.model_copy(update={"provenance": base.provenance}))
+    return out
 
 
 def _check_scenario(i: int, sc: Scenario) -> None:

@@ -39,10 +39,12 @@ Stops (``info = [code, t, index, value]``)
 
 Speed
 -----
-Arrays are indexed at offsets instead of sliced wherever the called function allows it (in
-compiled code every view costs two atomic reference-count operations, which were half the run
-time).  :func:`step_end` evaluates the full derivative at the accepted point, which is exactly
-the first RK4 stage of the next step and the point :func:`signals` records: both reuse it when
+Arrays are indexed at offsets instead of sliced wherever the called function allows it, and
+the family's functions are compiled without reference counting
+(:data:`dynsurf.blocks.plants_mimo.njit_norc`): in compiled code every array argument or view
+costs two atomic reference-count operations, which were half the run time.
+:func:`step_end` evaluates the full derivative at the accepted point, which is exactly the
+first RK4 stage of the next step and the point :func:`signals` records: both reuse it when
 ``(t, x, use_held)`` match bit for bit, so a step costs four evaluations instead of six.
 """
 
@@ -51,7 +53,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from dynsurf.blocks.controller_liu2016 import (
     A_ETA,
@@ -84,7 +85,7 @@ from dynsurf.blocks.performance import (
     ppc_margins,
     ppc_transform,
 )
-from dynsurf.blocks.plants_mimo import mimo_deriv, mimo_gd
+from dynsurf.blocks.plants_mimo import mimo_deriv, mimo_gd, njit_norc
 from dynsurf.blocks.rbf import rbf_basis
 from dynsurf.blocks.references import reference_eval
 from dynsurf.engine.layout import (
@@ -168,7 +169,7 @@ BASE_SIGNALS = ("y", "y_d", "yd_dot", "e", "rho", "lower", "upper", "margin", "r
                 "min_rel_margin", "t_min_margin", "t_first_violation")
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _stop(info: np.ndarray, code: int, t: float, index: float, value: float) -> int:
     info[0] = code
     info[1] = t
@@ -177,7 +178,7 @@ def _stop(info: np.ndarray, code: int, t: float, index: float, value: float) -> 
     return code
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
               w: np.ndarray, dx: np.ndarray, use_held: bool, init: bool, jump: bool,
               info: np.ndarray) -> int:
@@ -288,7 +289,7 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     return OK
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _rhs_core(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
               dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Evaluate the controllers and the plant: the closed-loop derivative into ``dx``."""
@@ -305,7 +306,7 @@ def _rhs_core(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     return OK
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _cache_hit(t: float, x: np.ndarray, ip: np.ndarray, w: np.ndarray, use_held: bool) -> bool:
     """Whether ``w`` holds :func:`step_end`'s evaluation at exactly this ``(t, x, use_held)``."""
     c = ip[I_W_CACHE]
@@ -317,7 +318,7 @@ def _cache_hit(t: float, x: np.ndarray, ip: np.ndarray, w: np.ndarray, use_held:
     return True
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _track(t: float, m: np.ndarray, ip: np.ndarray, w: np.ndarray, first: bool) -> None:
     """Update the running margin statistics in ``m`` from the last evaluation."""
     for j in range(ip[I_M]):
@@ -336,21 +337,22 @@ def _track(t: float, m: np.ndarray, ip: np.ndarray, w: np.ndarray, first: bool) 
             m[o + M_TVIOL] = t
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def _commit(m: np.ndarray, ip: np.ndarray, w: np.ndarray) -> None:
     for j in range(ip[I_M]):
         m[j * MS + M_U] = w[ip[I_W_U] + j]
         m[j * MS + M_V] = w[ip[I_W_V] + j]
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
          w: np.ndarray, info: np.ndarray) -> int:
     """Complete ``x(0)`` (filters ``x^c(0) = x^d(0)``, models ``x̂(0)``) and the memory."""
     nsub = ip[I_M]
     m[nsub * MS] = t
     w[ip[I_W_CACHE]] = 0.0
-    st = _evaluate(t, x, m, p, ip, w, w[ip[I_W_DX] : ip[I_W_DX] + x.size], False, True, True, info)
+    o = ip[I_W_DX]
+    st = _evaluate(t, x, m, p, ip, w, w[o : o + x.size], False, True, True, info)
     if st != OK:
         return st
     _commit(m, ip, w)
@@ -361,7 +363,7 @@ def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
     return OK
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
         dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Closed-loop derivative ``dx = F(t, x)`` with ``u`` from the hysteresis memory."""
@@ -381,12 +383,13 @@ def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
     return st
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             w: np.ndarray, info: np.ndarray) -> int:
     """Sampled timing: compute and hold every ``v_j`` at a sample instant."""
     w[ip[I_W_CACHE]] = 0.0
-    st = _evaluate(t, x, m, p, ip, w, w[ip[I_W_DX] : ip[I_W_DX] + x.size], False, False, False, info)
+    o = ip[I_W_DX]
+    st = _evaluate(t, x, m, p, ip, w, w[o : o + x.size], False, False, False, info)
     if st != OK:
         return st
     for j in range(ip[I_M]):
@@ -394,7 +397,7 @@ def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     return OK
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
              w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Commit the hysteresis state ``(u_{k+1}, v_{k+1})``, count guard steps, track margins.
@@ -423,13 +426,14 @@ def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarr
     return OK
 
 
-@njit(cache=True, _nrt=False)
+@njit_norc
 def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Write the recorded signals (names in :func:`dynsurf.loops.liu2016_pack.signal_names`)."""
     if not _cache_hit(t, x, ip, w, use_held):
         w[ip[I_W_CACHE]] = 0.0
-        st = _evaluate(t, x, m, p, ip, w, w[ip[I_W_DX] : ip[I_W_DX] + x.size], use_held, False, False, info)
+        o = ip[I_W_DX]
+        st = _evaluate(t, x, m, p, ip, w, w[o : o + x.size], use_held, False, False, info)
         if st != OK:
             return st
     wu = ip[I_W_U]

@@ -115,11 +115,18 @@ class Result:
     def _acc(self, name: str) -> np.ndarray:
         tw = self.settings.get("t_window")
         tw = math.inf if tw is None else tw
-        if self.settings.get("record_every", 1) == 1 and name in self.acc:
+        if name in self.acc:  # accumulated online at every accepted step
             return self.acc[name]
         if self.t.size < 2:
             return np.zeros(ACC_SIZE)
         return M.accumulate(self.t, self[name], tw)
+
+    @property
+    def duration(self) -> float:
+        """Length of the computed part of the run (every accepted step, recorded or not)."""
+        if "steps_done" in self.settings and self.acc:
+            return float(self.settings["steps_done"] * self.settings["dt"])
+        return float(self.t[-1] - self.t[0]) if self.t.size > 1 else math.nan
 
     def metrics(self, error: str = "e", control: str = "v") -> dict[str, float]:
         """IAE, ISDE, IAV, ISDV (spec §1.5) and ISE, ITAE, max|e|, RMS e, max|v|.
@@ -127,7 +134,7 @@ class Result:
         Computed by the same trapezoid accumulator the engine runs online
         (:mod:`dynsurf.metrics`), over the part of the run that was computed.
         """
-        dur = float(self.t[-1] - self.t[0]) if self.t.size > 1 else math.nan
+        dur = self.duration
         if not dur > 0:
             return dict.fromkeys(("IAE", "ISDE", "IAV", "ISDV", "ISE", "ITAE", "max_abs_e",
                                   "RMS_e", "max_abs_v"), math.nan)

@@ -115,6 +115,7 @@ def subsystem_rows(scheme: str, sc: Scenario, res: Result) -> list[dict[str, Any
             "max_abs_v": float(res.acc[f"v{j}"][ACC_MAX]),
             "max_abs_u": float(res.acc[f"u{j}"][ACC_MAX]),
             "rms_e_last5": rms5, "guard_steps": int(res[f"guard{j}"][-1]),
+            "guard_time_s": int(res[f"guard{j}"][-1]) * sc.simulation.dt,
             "status": st.name, "status_message": st.message,
             "max_abs_v_after_1s": float(np.max(np.abs(res[f"v{j}"][late]))) if late.any()
             else math.nan,

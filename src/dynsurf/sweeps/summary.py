@@ -92,9 +92,12 @@ def summarize(directory: str | Path, metric: str | None = None, *,
     code = _col(table, "status_code").astype(int)
     status = _col(table, "status")
     ok = code == 0
-    keys = [tuple(_col(table, p)[i] for p in cat) for i in range(n)] if cat else [()] * n
+    cat_cols = [_col(table, p) for p in cat]
+    keys = list(zip(*cat_cols, strict=True)) if cat else [()] * n
     groups = sorted(set(keys), key=lambda g: tuple(map(str, g)))
-    gidx = {g: np.array([k == g for k in keys]) for g in groups}
+    inv = {g: j for j, g in enumerate(groups)}
+    code_of = np.array([inv[k] for k in keys], dtype=int)
+    gidx = {g: code_of == inv[g] for g in groups}
     gname = {g: (", ".join(_label(p, v) for p, v in zip(cat, g, strict=True)) or "all")
              for g in groups}
     lines = [f"{man['name']}: {n} of {man['n_runs']} runs finished "
