@@ -16,7 +16,7 @@ import pytest
 
 import dynsurf as ds
 from dynsurf.engine.batch import BatchResult, draw_overrides, with_overrides_many
-from dynsurf.engine.kernel import run_kernel
+from dynsurf.engine.dispatch import run_kernel
 from dynsurf.engine.layout import ACC_SIZE, DIVERGED, IP_NSIG
 from dynsurf.engine.simulate import kernel_settings, pack
 
@@ -214,7 +214,7 @@ def test_the_step_loop_allocates_nothing():
         import numpy as np
         import dynsurf as ds
         from numba.core.runtime import rtsys
-        from dynsurf.engine.kernel import run_kernel
+        from dynsurf.engine.dispatch import run_kernel
         from dynsurf.engine.layout import ACC_SIZE, IP_NSIG
         from dynsurf.engine.simulate import pack
         pk = pack(ds.scenario("chen2016/smd-case1"))

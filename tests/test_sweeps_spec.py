@@ -85,6 +85,8 @@ BAD = [
     ("distribution in grid", 'values = ["S1", "S2"]', 'distribution = { kind = "uniform" }',
      ["grid[0]", "[[params]]"]),
     ("chunk size", "chunk_size = 3", "chunk_size = 0", ["chunk_size", "greater than or equal"]),
+    ("recorded chunk too big", "chunk_size = 3", 'chunk_size = 10000\nsignals = ["u"]',
+     ["chunk_size", "GiB"]),
     ("not toml", "seed = 3", "seed = = 3", ["not valid TOML"]),
 ]
 

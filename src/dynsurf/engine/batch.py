@@ -2,10 +2,10 @@
 
 :func:`simulate_batch` packs every run (:func:`dynsurf.engine.simulate.pack`), groups the runs
 whose packed arrays have the same sizes, and runs each group in one compiled call that loops
-over the runs with ``numba.prange`` and calls the same :func:`~dynsurf.engine.kernel.run_kernel`
-as :func:`dynsurf.simulate` for every run.  Each run therefore performs the same operations in
-the same order as when it is run alone, and its metrics, status and final state are equal to
-the last bit (``tests/test_batch.py``).
+over the runs with ``numba.prange`` and calls the same family kernel
+(:func:`~dynsurf.engine.dispatch.kernel_for`) as :func:`dynsurf.simulate` for every run.
+Each run therefore performs the same operations in the same order as when it is run alone,
+and its metrics, status and final state are equal to the last bit (``tests/test_batch.py``).
 
 Without ``record`` a run keeps only its metric accumulators, status and final state: the
 memory of a batch does not grow with the number of steps.  :func:`monte_carlo` draws the
@@ -24,6 +24,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import time
@@ -36,8 +37,9 @@ import numpy as np
 from numba import njit, prange
 from pydantic import ValidationError
 
-from dynsurf.engine.kernel import run_kernel
-from dynsurf.engine.layout import ACC_SIZE, IP_NSIG
+from dynsurf.engine import dispatch
+from dynsurf.engine.kernel import _function
+from dynsurf.engine.layout import ACC_SIZE, IP_FAMILY, IP_NSIG
 from dynsurf.engine.packing import Packed
 from dynsurf.engine.simulate import KernelSettings, kernel_settings, make_result, pack, status_of
 from dynsurf.metrics import tracking_metrics
@@ -58,21 +60,37 @@ METRIC_NAMES = ("IAE", "ISDE", "IAV", "ISDV", "ISE", "ITAE", "max_abs_e", "RMS_e
 DISTRIBUTIONS = ("uniform", "normal", "rel_uniform", "rel_normal")
 
 
-@njit(parallel=True, cache=True)
-def _run_group(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray,
-               dt: np.ndarray, n_steps: np.ndarray, sampled: np.ndarray, ts_steps: np.ndarray,
-               stride: np.ndarray, record: bool, sig_rec: np.ndarray, midx: np.ndarray,
-               t_window: np.ndarray, acc: np.ndarray, bound: np.ndarray, x_end: np.ndarray,
-               info: np.ndarray, done: np.ndarray) -> None:
-    """Run ``len(x0)`` closed loops, one :func:`run_kernel` call per run, in parallel.
+run_kernel = None  # bound per family by _group_kernel
+
+
+def _run_group_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray,
+                   dt: np.ndarray, n_steps: np.ndarray, sampled: np.ndarray,
+                   ts_steps: np.ndarray, stride: np.ndarray, record: bool, sig_rec: np.ndarray,
+                   midx: np.ndarray, t_window: np.ndarray, acc: np.ndarray, bound: np.ndarray,
+                   x_end: np.ndarray, info: np.ndarray, done: np.ndarray) -> None:
+    """Run ``len(x0)`` closed loops, one family-kernel call per run, in parallel.
 
     Every argument is the per-run stack (first axis = run) of the argument of the same name
-    of :func:`run_kernel`; ``record`` is shared and ``done`` receives the accepted steps.
+    of the step loop; ``record`` is shared and ``done`` receives the accepted steps.
     """
     for i in prange(x0.shape[0]):
         done[i] = run_kernel(x0[i], m0[i], p[i], ip[i], 0.0, dt[i], n_steps[i], sampled[i],
                              ts_steps[i], stride[i], record, sig_rec[i], midx[i], t_window[i],
                              acc[i], bound[i], x_end[i], info[i])
+
+
+@functools.cache
+def _group_kernel(code: int) -> Any:
+    """The parallel batch loop of one family, compiled lazily and cached on disk."""
+    name = f"_run_group_{dispatch.tag(code)}"
+    src = _function(_run_group_src, name, run_kernel=dispatch.kernel_for(code))
+    return njit(parallel=True, cache=True)(src)
+
+
+def _run_group(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray,
+               *args: Any) -> None:
+    """Dispatch a homogeneous group to its family's parallel loop."""
+    _group_kernel(int(ip[0][IP_FAMILY]))(x0, m0, p, ip, *args)
 
 
 @dataclass
@@ -243,8 +261,8 @@ def _check_scenario(i: int, sc: Scenario) -> None:
 
 
 def _group_key(pk: Packed, ks: KernelSettings, record: bool) -> tuple[Any, ...]:
-    key: tuple[Any, ...] = (pk.p.size, pk.ip.size, pk.x0.size, pk.m0.size, int(pk.ip[IP_NSIG]),
-                            tuple(pk.metric_idx.tolist()))
+    key: tuple[Any, ...] = (int(pk.ip[IP_FAMILY]), pk.p.size, pk.ip.size, pk.x0.size,
+                            pk.m0.size, int(pk.ip[IP_NSIG]), tuple(pk.metric_idx.tolist()))
     if record:
         key += (ks.n_rec,)
     return key
@@ -252,7 +270,7 @@ def _group_key(pk: Packed, ks: KernelSettings, record: bool) -> tuple[Any, ...]:
 
 def _metrics(acc: np.ndarray, packed: Packed, done: int, dt: float) -> dict[str, float]:
     """The dict of :meth:`Result.metrics` from a run's accumulators."""
-    dur = float(done * dt)  # the span the accumulators cover (Result: t[-1] - t[0])
+    dur = float(done * dt)  # the span the accumulators cover, as Result.duration
     if not dur > 0 or "e" not in packed.metric_signals or "v" not in packed.metric_signals:
         return dict.fromkeys(METRIC_NAMES, math.nan)
     return tracking_metrics(acc[packed.metric_signals.index("e")],
@@ -296,8 +314,8 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
     Each run calls the same kernel as :func:`dynsurf.simulate` with the same arguments, so its
     metrics, status, final state and (recorded) signals equal those of the run made alone to
     the last bit.  A run that diverges stops with its status; the others are unaffected.
-    For ``record_every > 1`` the metrics use every step (the accumulators), whereas
-    :meth:`Result.metrics` then integrates the recorded samples.
+    Metrics come from the online accumulators (every accepted step, whatever
+    ``record_every``), over ``steps_done · dt``, as in :meth:`Result.metrics`.
     """
     t_start = time.perf_counter()
     nthreads = _check_workers(workers)

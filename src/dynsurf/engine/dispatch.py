@@ -1,77 +1,84 @@
-"""Family dispatch: the engine calls these, they call the family's closed-loop functions.
+"""The registry of closed-loop families and their compiled kernels.
 
-Numba cannot cache a compiled function that receives other compiled functions as arguments,
-so families are selected by the integer ``ip[IP_FAMILY]`` here.  Adding a family means adding
-one branch to each function below.  :mod:`dynsurf.engine.python_plant` builds interpreted
-copies of these functions (same code objects, different globals) for plants written in
-plain Python.
+numba cannot cache a compiled function that receives other compiled functions as arguments,
+and one kernel that branches over every family would compile every family's code on first
+use.  So each family gets its own kernel, compiled lazily from the single step-loop source
+(:func:`dynsurf.engine.kernel.make_kernel`): adding a family means adding its module to
+:data:`FAMILIES`.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib
+from types import ModuleType
+from typing import Any
+
 import numpy as np
-from numba import njit
 
+from dynsurf.engine.kernel import make_kernel
 from dynsurf.engine.layout import FAMILY_CHEN2016, FAMILY_LIU2016, IP_FAMILY
-from dynsurf.loops import chen2016 as chen
-from dynsurf.loops import liu2016 as liu
+
+#: family code → (tag, module with init, rhs, control, step_end, signals)
+FAMILIES: dict[int, tuple[str, str]] = {
+    FAMILY_CHEN2016: ("chen2016", "dynsurf.loops.chen2016"),
+    FAMILY_LIU2016: ("liu2016", "dynsurf.loops.liu2016"),
+}
 
 
-@njit(cache=True)
+def _code(ip: np.ndarray | int) -> int:
+    code = int(ip if np.ndim(ip) == 0 else ip[IP_FAMILY])
+    if code not in FAMILIES:
+        raise ValueError(f"unknown closed-loop family {code} (known: {sorted(FAMILIES)})")
+    return code
+
+
+def family(ip: np.ndarray | int) -> ModuleType:
+    """The family module of a packed layout (or of a family code)."""
+    return _module(_code(ip))
+
+
+@functools.cache
+def _module(code: int) -> ModuleType:
+    return importlib.import_module(FAMILIES[code][1])
+
+
+def tag(ip: np.ndarray | int) -> str:
+    """Short name of the family (used in compiled-function names)."""
+    return FAMILIES[_code(ip)][0]
+
+
+@functools.cache
+def _kernel(code: int) -> Any:
+    return make_kernel(FAMILIES[code][0], family(code))
+
+
+def kernel_for(ip: np.ndarray | int) -> Any:
+    """The compiled step loop of the family of ``ip`` (compiled on first call, then cached)."""
+    return _kernel(_code(ip))
+
+
+def run_kernel(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray,
+               *args: Any) -> int:
+    """Run the family's compiled kernel; same arguments as the step-loop source."""
+    return kernel_for(ip)(x0, m0, p, ip, *args)
+
+
+# Python-level conveniences (adaptive solver, tests, benchmarks): call a family function of
+# the layout ``ip``.  Compiled code never goes through these.
 def fam_init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
              w: np.ndarray, info: np.ndarray) -> int:
-    """Complete the initial state and memory (filters, estimators) at ``t``."""
-    f = ip[IP_FAMILY]
-    if f == FAMILY_CHEN2016:
-        return chen.init(t, x, m, p, ip, w, info)
-    elif f == FAMILY_LIU2016:
-        return liu.init(t, x, m, p, ip, w, info)
-    return chen.init(t, x, m, p, ip, w, info)
+    """The family's ``init``."""
+    return family(ip).init(t, x, m, p, ip, w, info)
 
 
-@njit(cache=True)
 def fam_rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
-    """Closed-loop derivative."""
-    f = ip[IP_FAMILY]
-    if f == FAMILY_CHEN2016:
-        return chen.rhs(t, x, m, p, ip, dx, w, use_held, info)
-    elif f == FAMILY_LIU2016:
-        return liu.rhs(t, x, m, p, ip, dx, w, use_held, info)
-    return chen.rhs(t, x, m, p, ip, dx, w, use_held, info)
+    """The family's ``rhs``."""
+    return family(ip).rhs(t, x, m, p, ip, dx, w, use_held, info)
 
 
-@njit(cache=True)
-def fam_control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
-                w: np.ndarray, info: np.ndarray) -> int:
-    """Sampled timing: compute and hold the control at a sample instant."""
-    f = ip[IP_FAMILY]
-    if f == FAMILY_CHEN2016:
-        return chen.control(t, x, m, p, ip, w, info)
-    elif f == FAMILY_LIU2016:
-        return liu.control(t, x, m, p, ip, w, info)
-    return chen.control(t, x, m, p, ip, w, info)
-
-
-@njit(cache=True)
-def fam_step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
-                 w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
-    """Update the step memory after an accepted step ending at ``t``."""
-    f = ip[IP_FAMILY]
-    if f == FAMILY_CHEN2016:
-        return chen.step_end(t, x, m, p, ip, w, use_held, info)
-    elif f == FAMILY_LIU2016:
-        return liu.step_end(t, x, m, p, ip, w, use_held, info)
-    return chen.step_end(t, x, m, p, ip, w, use_held, info)
-
-
-@njit(cache=True)
 def fam_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
                 sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
-    """Recorded signals at an accepted step."""
-    f = ip[IP_FAMILY]
-    if f == FAMILY_CHEN2016:
-        return chen.signals(t, x, m, p, ip, sig, w, use_held, info)
-    elif f == FAMILY_LIU2016:
-        return liu.signals(t, x, m, p, ip, sig, w, use_held, info)
-    return chen.signals(t, x, m, p, ip, sig, w, use_held, info)
+    """The family's ``signals``."""
+    return family(ip).signals(t, x, m, p, ip, sig, w, use_held, info)

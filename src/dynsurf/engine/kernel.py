@@ -22,6 +22,8 @@ by numba so that its callees are not compiled twice.
 from __future__ import annotations
 
 import math
+import types as _pytypes
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -29,7 +31,6 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload
 
-from dynsurf.engine.dispatch import fam_control, fam_init, fam_rhs, fam_signals, fam_step_end
 from dynsurf.engine.layout import (
     DIVERGED,
     IP_CTRL_HI,
@@ -105,8 +106,12 @@ def _check_signals(sig: np.ndarray, bound: float, info: np.ndarray, t: float) ->
     return OK
 
 
-@njit(cache=True, inline="always", _nrt=False)
-def _sample(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+# The family functions and the sample step are bound per family by loop_functions(); these
+# placeholders only give the names a module-level meaning.
+fam_init = fam_rhs = fam_control = fam_step_end = fam_signals = _sample = None
+
+
+def _sample_src(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             w: np.ndarray, k1: np.ndarray, ts: float, info: np.ndarray) -> int:
     """Sample instant: hold the control, then one Euler step of the controller states."""
     st = fam_control(t, x, m, p, ip, w, info)
@@ -118,8 +123,7 @@ def _sample(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     return st
 
 
-@njit(cache=True)
-def run_kernel(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray, t0: float,
+def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray, t0: float,
                dt: float, n_steps: int, sampled: bool, ts_steps: int, rec_stride: int,
                record: bool, sig_rec: np.ndarray, metric_idx: np.ndarray, t_window: float,
                acc: np.ndarray, bound: float, x_end: np.ndarray, info: np.ndarray) -> int:
@@ -252,3 +256,40 @@ def run_kernel(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray, t0
         info[1] = t0 + (done + 1) * dt
     x_end[:] = x
     return done
+
+
+def _function(src: Callable[..., Any], name: str, **names: Any) -> _pytypes.FunctionType:
+    """A new function with ``src``'s code, the qualified name ``name`` and some globals bound.
+
+    numba keys its on-disk cache by qualified name, so each family's copy gets its own entry.
+    """
+    glb = dict(src.__globals__)
+    glb.update(names)
+    f = _pytypes.FunctionType(src.__code__, glb, name, src.__defaults__, src.__closure__)
+    f.__qualname__ = name
+    f.__doc__ = src.__doc__
+    return f
+
+
+def loop_functions(tag: str, fam: Any) -> tuple[Callable[..., Any], Callable[..., Any]]:
+    """Plain-Python ``(run_kernel, sample)`` of the step loop bound to a family's functions.
+
+    ``fam`` has the five family functions ``init, rhs, control, step_end, signals``.
+    :func:`make_kernel` compiles the result; Python plants run it interpreted.
+    """
+    sample = _function(_sample_src, f"_sample_{tag}", fam_control=fam.control,
+                       fam_rhs=fam.rhs)
+    return _function(_run_kernel_src, f"run_kernel_{tag}", fam_init=fam.init, fam_rhs=fam.rhs,
+                     fam_step_end=fam.step_end, fam_signals=fam.signals, _sample=sample), sample
+
+
+def make_kernel(tag: str, fam: Any) -> Callable[..., int]:
+    """Compile the step loop for one closed-loop family (lazily, on first call).
+
+    One kernel per family keeps each family's compile time to its own code: a P1 study never
+    compiles the P2 loop.  The loop source is the single :func:`_run_kernel_src`.
+    """
+    py_kernel, py_sample = loop_functions(tag, fam)
+    sample = njit(cache=True, inline="always", _nrt=False)(py_sample)
+    py_kernel.__globals__["_sample"] = sample
+    return njit(cache=True)(py_kernel)

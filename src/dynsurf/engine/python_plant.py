@@ -2,7 +2,7 @@
 
 The compiled loop cannot call a Python function.  Instead of keeping a second, Python copy of
 the step loop (which could drift from the compiled one), :func:`interpreted_kernel` builds
-new function objects from the very code objects of the kernel, the dispatch layer and the P1
+new function objects from the very code objects of the step loop and the P1
 family, with their global names ``plant_deriv`` / ``plant_canonical`` bound to the user's
 functions.  Every equation of the controller, actuator and reference still runs compiled; the
 step loop and the plant run in the interpreter, roughly 100× slower than a built-in plant.
@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.engine import dispatch, kernel
+from dynsurf.engine import kernel
 from dynsurf.loops import chen2016
 
 #: Plant kind code of a Python plant (never reaches compiled code).
@@ -115,7 +115,5 @@ def interpreted_kernel(plant: PythonPlant) -> Callable[..., int]:
         step_end=chen2016.step_end,
         signals=_rebind(chen2016.signals, _evaluate=ev),
     )
-    d = {name: _rebind(getattr(dispatch, name), chen=fam)
-         for name in ("fam_init", "fam_rhs", "fam_control", "fam_step_end", "fam_signals")}
-    sample = _rebind(kernel._sample, fam_control=d["fam_control"], fam_rhs=d["fam_rhs"])
-    return _rebind(kernel.run_kernel, _sample=sample, **d)
+    py_kernel, _ = kernel.loop_functions("python_plant", fam)
+    return py_kernel

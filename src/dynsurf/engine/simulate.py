@@ -11,7 +11,6 @@ from typing import Any, Literal
 import numpy as np
 
 from dynsurf.engine import dispatch
-from dynsurf.engine.kernel import run_kernel
 from dynsurf.engine.layout import ACC_SIZE, DIVERGED, IP_NSIG, IP_NW, OK
 from dynsurf.engine.packing import Packed
 from dynsurf.results.result import Result, Status
@@ -117,7 +116,7 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
         if plant is not None:
             raise ValueError("solver='adaptive' does not take a Python plant; use rk4")
         return _finish(_simulate_adaptive(sc, packed), on_failure)
-    kernel = run_kernel
+    kernel = dispatch.kernel_for(packed.ip)
     engine = "compiled"
     if plant is not None:
         from dynsurf.engine.python_plant import interpreted_kernel
@@ -141,7 +140,7 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
 
 @dataclass(frozen=True)
 class KernelSettings:
-    """The scalar arguments of :func:`~dynsurf.engine.kernel.run_kernel` for one scenario.
+    """The scalar arguments of :func:`~dynsurf.engine.dispatch.run_kernel` for one scenario.
 
     Shared by :func:`simulate` and :func:`dynsurf.engine.batch.simulate_batch`, so that a run
     of a batch gets exactly the arguments of the same run made alone.
@@ -200,11 +199,12 @@ def _simulate_adaptive(sc: Scenario, packed: Packed) -> Result:
     m = packed.m0.copy()
     w = np.zeros(int(ip[IP_NW]))
     info = np.zeros(4)
-    dispatch.fam_init(0.0, x0, m, p, ip, w, info)
+    fam = dispatch.family(ip)
+    fam.init(0.0, x0, m, p, ip, w, info)
     dx = np.zeros_like(x0)
 
     def fun(t: float, x: np.ndarray) -> np.ndarray:
-        dispatch.fam_rhs(t, x, m, p, ip, dx, w, False, info)
+        fam.rhs(t, x, m, p, ip, dx, w, False, info)
         return dx.copy()
 
     n_steps = s.n_steps
@@ -218,7 +218,7 @@ def _simulate_adaptive(sc: Scenario, packed: Packed) -> Result:
     data = np.zeros((sol.t.size, nsig))
     sig = np.zeros(nsig)
     for i in range(sol.t.size):
-        dispatch.fam_signals(float(sol.t[i]), np.ascontiguousarray(sol.y[:, i]), m, p, ip, sig,
+        fam.signals(float(sol.t[i]), np.ascontiguousarray(sol.y[:, i]), m, p, ip, sig,
                              w, False, info)
         data[i] = sig
     status = Status() if sol.success else Status(code=DIVERGED, time=float(sol.t[-1]),

@@ -53,6 +53,10 @@ from dynsurf.scenarios.schema import Scenario
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 
 
+#: Largest memory a chunk's recorded series may take (only when ``signals`` are kept).
+MAX_CHUNK_GIB = 2.0
+
+
 class SweepError(ValueError):
     """A sweep specification, results directory or execution problem; the message is one line."""
 
@@ -445,6 +449,14 @@ def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> Load
         if bad:
             raise SweepError(f"{src}: field signals: unknown signal(s) {bad}; the base scenario "
                              f"has: {', '.join(names)}")
+        sim = base.simulation
+        gib = (spec.chunk_size * (sim.n_steps // sim.record_every + 1) * len(names) * 8
+               / 2**30)
+        if gib > MAX_CHUNK_GIB:
+            raise SweepError(f"{src}: field chunk_size: keeping signals records every run, "
+                             f"{gib:.1f} GiB per chunk of {spec.chunk_size} (limit "
+                             f"{MAX_CHUNK_GIB} GiB); lower chunk_size or raise "
+                             f"simulation.record_every")
     return LoadedSpec(spec, src, base, metrics, text)
 
 

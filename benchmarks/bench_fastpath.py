@@ -1,0 +1,644 @@
+"""Fast-path benchmarks B1-B4 of dynsurf (issue 4), with scipy and python-control baselines.
+
+Run from the repository root (public tools only: numpy, scipy, numba, python-control)::
+
+    pip install -e . control          # python-control only for the B1 baseline
+    python benchmarks/bench_fastpath.py            # everything (about 15-25 minutes)
+    python benchmarks/bench_fastpath.py --b1 --b3  # a selection
+    python benchmarks/bench_fastpath.py --quick    # fewer repeats, 1 000-run B2
+
+Each line reports the median (and minimum) of several repeats, wall clock.  The results are
+printed as a table and merged into ``benchmarks/results.json`` (one section per benchmark,
+with the machine and its load).  These are measurements, not pass/fail tests.
+
+B1  P1 S1 spring-mass-damper case 1, 5 s, one run, at the dt that gives <= 1e-6 relative
+    error in IAE against a converged reference; side by side, same process, same equations:
+    scipy ``solve_ivp`` RK45 at the tolerance that gives the same accuracy (right-hand side in
+    Python, twice: calling dynsurf's compiled closed-loop function, and written out in plain
+    Python) and python-control (``nlsys`` + ``interconnect`` + ``input_output_response``,
+    update/output functions calling dynsurf's compiled blocks).
+B2  B1 as a 10 000-run Monte Carlo, m, c, k drawn uniformly within ±30 %.
+B3  P2 three-subsystem study (``liu2016/mimo3``), 15 s, one run.
+B4  ``dynsurf reproduce`` in a fresh process, cold (empty numba cache: compile included) and
+    warm (cache filled), plus the cold compile alone.
+
+Baselines and "one implementation of every equation": the scipy line with the compiled
+right-hand side and the python-control line evaluate dynsurf's own compiled functions
+(:func:`dynsurf.loops.chen2016.rhs`, :func:`dynsurf.blocks.controller_chen2016.isdsc_law`
+…), so the equations are literally the same.  The plain-Python line (:func:`smd_s1_rhs`) writes
+the P1 S1 loop out again, as a user of scipy would: it is a measurement fixture that lives
+here only, and its IAE is checked against dynsurf's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import dynsurf as ds
+from dynsurf import metrics as M
+from dynsurf.blocks.actuators import actuator_eval
+from dynsurf.blocks.controller_chen2016 import isdsc_law
+from dynsurf.blocks.plants import plant_deriv
+from dynsurf.blocks.references import reference_eval
+from dynsurf.engine.kernel import borrowed
+from dynsurf.engine.layout import IP_NW
+from dynsurf.engine.simulate import pack
+from dynsurf.loops import chen2016 as chen
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results.json"
+
+#: B1's step: the largest of the scanned steps at which IAE is within 1e-6 (relative) of the
+#: converged reference, with margin (see ``b1_accuracy``; the error is not monotone in dt).
+B1_DT = 1e-3
+B1_DT_SCAN = (2e-3, 1.25e-3, 1e-3, 5e-4)
+REF_DT = 1e-5
+RTOL_SCAN = (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
+ATOL_FACTOR = 1e-2  # atol = rtol * ATOL_FACTOR (states are of order 0.01 ... 10)
+TARGET_REL = 1e-6
+
+
+# ----------------------------------------------------------------------------- helpers
+def timed(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> dict[str, Any]:
+    """Median and minimum wall time of ``fn()`` over ``repeats`` calls (after ``warmup``)."""
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return {"median_s": statistics.median(ts), "min_s": min(ts), "repeats": repeats,
+            "all_s": ts}
+
+
+def machine() -> dict[str, Any]:
+    """CPU model, cores, load and library versions."""
+    import numba
+    import scipy
+
+    model = platform.processor()
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name:"):
+                model = line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    info: dict[str, Any] = {"cpu": model, "cores": os.cpu_count(),
+                            "python": platform.python_version(), "numpy": np.__version__,
+                            "scipy": scipy.__version__, "numba": numba.__version__,
+                            "numba_threads": numba.config.NUMBA_NUM_THREADS,
+                            "dynsurf": ds.__version__}
+    try:
+        import control
+
+        info["control"] = control.__version__
+    except ImportError:
+        info["control"] = None
+    try:
+        info["loadavg_1_5_15"] = list(os.getloadavg())
+    except OSError:
+        pass
+    return info
+
+
+def b1_scenario(dt: float = B1_DT) -> ds.Scenario:
+    """P1 spring-mass-damper case 1, S1, 5 s, at step ``dt``."""
+    return ds.scenario("chen2016/smd-case1").with_(**{"simulation.dt": dt,
+                                                     "simulation.t_final": 5.0})
+
+
+def rel(a: float, b: float) -> float:
+    return abs(a / b - 1.0)
+
+
+# ----------------------------------------------------------------------------- baselines
+class Loop:
+    """The packed P1 S1 loop of a scenario, for the baselines (initial state completed)."""
+
+    def __init__(self, sc: ds.Scenario) -> None:
+        pk = pack(sc)
+        self.pk = pk
+        self.p, self.ip = pk.p, pk.ip
+        self.m = pk.m0.copy()
+        self.w = np.zeros(int(pk.ip[IP_NW]))
+        self.info = np.zeros(4)
+        self.x0 = pk.x0.copy()
+        chen.init(0.0, self.x0, self.m, self.p, self.ip, self.w, self.info)  # β2(0)
+        self.dx = np.zeros_like(self.x0)
+        self.nfev = 0
+        ip, p = pk.ip, pk.p
+        self.ref_kind = int(ip[chen.I_REF_KIND])
+        self.rp = p[ip[chen.I_REF_OFF]: ip[chen.I_REF_OFF] + ip[chen.I_REF_LEN]].copy()
+        self.pp = p[ip[chen.I_PLANT_OFF]: ip[chen.I_PLANT_OFF] + ip[chen.I_PLANT_LEN]].copy()
+        self.cp = p[ip[chen.I_CP_OFF]: ip[chen.I_CP_OFF] + ip[chen.I_CP_LEN]].copy()
+        self.codes = ip[chen.I_CODES: chen.I_CODES + ip[chen.I_Q]].copy()
+        self.plant_kind = int(ip[chen.I_PLANT_KIND])
+        self.act_kind = int(ip[chen.I_ACT_KIND])
+        self.v_max = float(p[ip[chen.I_ACT_OFF]])
+        self.use_nn = bool(ip[chen.I_USE_NN])
+        self.robust = bool(ip[chen.I_ROBUST])
+        self.sc = sc
+
+    def rhs_compiled(self, t: float, x: np.ndarray) -> np.ndarray:
+        """Closed-loop derivative by dynsurf's compiled family function (called from Python)."""
+        self.nfev += 1
+        chen.rhs(t, np.ascontiguousarray(x), self.m, self.p, self.ip, self.dx, self.w, False,
+                 self.info)
+        return self.dx.copy()
+
+    def error(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Tracking error ``y − y_d`` on a time grid."""
+        buf = np.zeros(3)
+        yd = np.empty(t.size)
+        for i, ti in enumerate(t):
+            reference_eval(self.ref_kind, float(ti), self.rp, buf)
+            yd[i] = buf[0]
+        return y - yd
+
+
+def smd_s1_rhs(sc: ds.Scenario) -> Callable[[float, np.ndarray], list[float]]:
+    """Plain-Python closed loop of P1 S1 on the spring-mass-damper (measurement fixture).
+
+    The equations of :mod:`dynsurf.blocks` written out once more for scipy, as a user would:
+    plant (P1 eq. 65), hard saturation (eq. 2), S1 with n = 2 and NN inputs ``z1, z2``
+    (eqs. 21-26, 45-46), sigmoid basis (eq. 20).
+    """
+    pl, c, ref = sc.plant, sc.controller, sc.reference
+    assert pl.type == "spring_mass_damper" and c.scheme == "S1" and len(ref.terms) == 1
+    assert sc.nn_inputs() == ["z1", "z2"] and sc.actuator.type == "saturation"
+    m, cd, k, ea, ew = pl.m, pl.c, pl.k, pl.disturbance_amplitude, pl.disturbance_omega
+    lam, delta, sig, gam, varpi = c.lambda_, c.delta, c.sigma, c.Gamma, c.varpi
+    r1, r2, r3, r4 = c.r
+    k1, k2 = c.k
+    tau = c.tau[0]
+    vmax = sc.actuator.v_max
+    term = ref.terms[0]
+    amp, om, ph, off = term.amplitude, term.w, term.phi, ref.offset
+    sin, cos, tanh, exp = math.sin, math.cos, math.tanh, math.exp
+
+    def rhs(t: float, x: np.ndarray) -> list[float]:
+        x1, x2, ie, b2, w1, w2, eps = x
+        arg = om * t + ph
+        yd = off + amp * sin(arg)
+        yd1 = amp * om * cos(arg)
+        e = x1 - yd
+        s1 = e + lam * ie
+        zbar = -k1 * s1 + yd1 - lam * e
+        bdot = (zbar - b2) / tau
+        s2 = x2 - b2
+        tnh = tanh(s2 / delta)
+        phi1 = r1 / (r2 + exp(-x1 / r3)) + r4
+        phi2 = r1 / (r2 + exp(-x2 / r3)) + r4
+        u = -k2 * s2 - s1 - (w1 * phi1 + w2 * phi2) - eps * tnh
+        v = vmax if u >= vmax else (-vmax if u <= -vmax else u)
+        return [x2, (-k * x1 - cd * x2 + v) / m + ea * sin(ew * t), e, bdot,
+                gam * (phi1 * s2 - sig * w1), gam * (phi2 * s2 - sig * w2),
+                varpi * s2 * tnh]
+
+    return rhs
+
+
+def scipy_run(loop: Loop, fun: Callable[..., Any], rtol: float, t_eval: np.ndarray
+              ) -> tuple[float, int]:
+    """IAE (trapezoid over ``t_eval``) and RHS evaluations of one RK45 solve."""
+    from scipy.integrate import solve_ivp
+
+    sol = solve_ivp(fun, (0.0, float(t_eval[-1])), loop.x0, method="RK45", t_eval=t_eval,
+                    rtol=rtol, atol=rtol * ATOL_FACTOR)
+    if not sol.success:
+        raise RuntimeError(f"solve_ivp failed: {sol.message}")
+    return M.iae(sol.t, loop.error(sol.t, sol.y[0])), int(sol.nfev)
+
+
+def control_system(loop: Loop) -> Any:
+    """The P1 loop as python-control ``nlsys`` blocks (dynsurf's compiled blocks inside)."""
+    import control as ct
+
+    n = 2
+    nxc = loop.x0.size - n
+    z = np.zeros(n)
+    yref = np.zeros(3)
+    dxc = np.zeros(nxc)
+    aux = np.zeros(3 * n + 1)
+    phi = np.zeros(loop.codes.size)
+    dxp = np.zeros(n)
+    calls = {"n": 0}
+
+    def law(t: float, xc: np.ndarray, u: np.ndarray) -> float:
+        calls["n"] += 1
+        z[:] = u
+        reference_eval(loop.ref_kind, t, loop.rp, yref)
+        return isdsc_law(n, z, yref, np.ascontiguousarray(xc), loop.cp, loop.codes, loop.use_nn,
+                         loop.robust, False, dxc, aux, phi)
+
+    def ctrl_update(t: float, xc: np.ndarray, u: np.ndarray, params: Any) -> np.ndarray:
+        law(t, xc, u)
+        return dxc.copy()
+
+    def ctrl_output(t: float, xc: np.ndarray, u: np.ndarray, params: Any) -> np.ndarray:
+        return np.array([actuator_eval(loop.act_kind, law(t, xc, u), loop.v_max)])
+
+    def plant_update(t: float, x: np.ndarray, u: np.ndarray, params: Any) -> np.ndarray:
+        plant_deriv(loop.plant_kind, t, np.ascontiguousarray(x), float(u[0]), loop.pp, dxp)
+        return dxp.copy()
+
+    plant = ct.nlsys(plant_update, lambda t, x, u, params: x, inputs=["v"],
+                     outputs=["x1", "x2"], states=["x1", "x2"], name="plant")
+    ctrl = ct.nlsys(ctrl_update, ctrl_output, inputs=["x1", "x2"], outputs=["v"],
+                    states=[f"c{i}" for i in range(nxc)], name="ctrl")
+    sys_ = ct.interconnect([plant, ctrl], connections=[["plant.v", "ctrl.v"],
+                                                       ["ctrl.x1", "plant.x1"],
+                                                       ["ctrl.x2", "plant.x2"]],
+                           inplist=[], outlist=["plant.x1", "ctrl.v"], name="p1_s1")
+    return sys_, calls
+
+
+def control_run(loop: Loop, sys_: Any, rtol: float, t_eval: np.ndarray) -> float:
+    import control as ct
+
+    resp = ct.input_output_response(sys_, timepts=t_eval, inputs=0.0, initial_state=loop.x0,
+                                    solve_ivp_method="RK45",
+                                    solve_ivp_kwargs={"rtol": rtol, "atol": rtol * ATOL_FACTOR})
+    y = np.asarray(resp.outputs)[0]
+    return M.iae(np.asarray(resp.time), loop.error(np.asarray(resp.time), y))
+
+
+# ----------------------------------------------------------------------------- B1
+def b1_accuracy() -> dict[str, Any]:
+    """The converged reference and the dt scan (dynsurf RK4)."""
+    ref = ds.simulate(b1_scenario(REF_DT)).metrics()["IAE"]
+    ref2 = ds.simulate(b1_scenario(REF_DT / 2)).metrics()["IAE"]
+    scan = {}
+    for dt in B1_DT_SCAN:
+        m = ds.simulate(b1_scenario(dt)).metrics()
+        scan[f"{dt:g}"] = {"IAE": m["IAE"], "rel_err": rel(m["IAE"], ref)}
+    adaptive = ds.simulate(b1_scenario(REF_DT).with_(**{
+        "simulation.solver": "adaptive", "simulation.method": "DOP853",
+        "simulation.rtol": 1e-12, "simulation.atol": 1e-14}), on_failure="ignore")
+    return {"reference": {"method": f"dynsurf RK4 dt={REF_DT:g}", "IAE": ref,
+                          "rel_change_at_half_dt": rel(ref2, ref),
+                          "DOP853_rtol1e-12_IAE": adaptive.metrics()["IAE"],
+                          "DOP853_rel_diff": rel(adaptive.metrics()["IAE"], ref)},
+            "dt_scan": scan, "dt": B1_DT, "rel_err": scan[f"{B1_DT:g}"]["rel_err"]}
+
+
+def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
+    acc = b1_accuracy()
+    ref = acc["reference"]["IAE"]
+    sc = b1_scenario()
+    out: dict[str, Any] = {"accuracy": acc, "lines": {}}
+    # dynsurf
+    res = ds.simulate(sc, record=False)
+    kern = []
+
+    def one() -> None:
+        kern.append(ds.simulate(sc, record=False).settings["wall_time_s"])
+
+    line = timed(one, repeats, warmup=3)
+    kern_med = statistics.median(kern[-repeats:])
+    iae = ds.simulate(sc).metrics()["IAE"]
+    out["lines"]["dynsurf"] = {**line, "kernel_median_s": kern_med, "IAE": iae,
+                               "rel_err": rel(iae, ref), "steps": sc.simulation.n_steps,
+                               "ns_per_step_kernel": kern_med / sc.simulation.n_steps * 1e9,
+                               "what": f"ds.simulate(record=False), RK4 dt={B1_DT:g}"}
+    out["lines"]["dynsurf (record=True)"] = {
+        **timed(lambda: ds.simulate(sc), repeats, warmup=1), "IAE": iae,
+        "rel_err": rel(iae, ref), "what": "ds.simulate(record=True): all 18 signals kept"}
+    del res
+    # scipy tolerance for the same accuracy (compiled right-hand side: fast to scan)
+    t_eval = np.arange(sc.simulation.n_steps + 1) * B1_DT
+    loop = Loop(sc)
+    tol_scan = {}
+    chosen = None
+    for rtol in RTOL_SCAN:
+        iae_s, nfev = scipy_run(loop, loop.rhs_compiled, rtol, t_eval)
+        tol_scan[f"{rtol:g}"] = {"IAE": iae_s, "rel_err": rel(iae_s, ref), "nfev": nfev}
+        if chosen is None and rel(iae_s, ref) <= TARGET_REL:
+            chosen = rtol
+    if chosen is None:
+        chosen = RTOL_SCAN[-1]
+    out["scipy_tolerance"] = {"scan": tol_scan, "rtol": chosen, "atol": chosen * ATOL_FACTOR,
+                              "t_eval": f"every {B1_DT:g} s (IAE by the same trapezoid rule)"}
+    iae_c, nfev_c = scipy_run(loop, loop.rhs_compiled, chosen, t_eval)
+    out["lines"]["scipy RK45, RHS = dynsurf compiled rhs"] = {
+        **timed(lambda: scipy_run(loop, loop.rhs_compiled, chosen, t_eval), slow_repeats),
+        "IAE": iae_c, "rel_err": rel(iae_c, ref), "nfev": nfev_c,
+        "what": f"solve_ivp RK45 rtol={chosen:g}; Python RHS calls the compiled closed loop"}
+    py = smd_s1_rhs(sc)
+    iae_p, nfev_p = scipy_run(loop, py, chosen, t_eval)
+    out["lines"]["scipy RK45, RHS = plain Python"] = {
+        **timed(lambda: scipy_run(loop, py, chosen, t_eval), slow_repeats),
+        "IAE": iae_p, "rel_err": rel(iae_p, ref), "nfev": nfev_p,
+        "what": f"solve_ivp RK45 rtol={chosen:g}; the P1 S1 loop written out in Python"}
+    if with_control:
+        try:
+            sys_, calls = control_system(loop)
+        except ImportError:
+            out["lines"]["python-control"] = {"skipped": "pip install control"}
+        else:
+            # python-control's own tolerance for the same accuracy, from scipy's downwards
+            ctol_scan = {}
+            ctol = chosen
+            for rtol in [r for r in RTOL_SCAN if r <= chosen]:
+                ctol = rtol
+                iae_k = control_run(loop, sys_, rtol, t_eval)
+                ctol_scan[f"{rtol:g}"] = {"IAE": iae_k, "rel_err": rel(iae_k, ref)}
+                if rel(iae_k, ref) <= TARGET_REL:
+                    break
+            calls["n"] = 0
+            line = timed(lambda: control_run(loop, sys_, ctol, t_eval), slow_repeats,
+                         warmup=0)
+            out["lines"]["python-control"] = {
+                **line, "IAE": iae_k, "rel_err": rel(iae_k, ref), "rtol": ctol,
+                "tolerance_scan": ctol_scan,
+                "law_calls_per_run": calls["n"] // max(1, slow_repeats),
+                "what": f"nlsys + interconnect + input_output_response, RK45 rtol={ctol:g}"}
+    base = out["lines"]["dynsurf"]["median_s"]
+    for v in out["lines"].values():
+        if "median_s" in v:
+            v["x_slower_than_dynsurf"] = v["median_s"] / base
+    return out
+
+
+# ----------------------------------------------------------------------------- B2
+def b2(n: int, repeats: int, workers: int | None) -> dict[str, Any]:
+    base = b1_scenario()
+    draws = {p: ("rel_uniform", -0.3, 0.3) for p in ("plant.m", "plant.c", "plant.k")}
+    ds.monte_carlo(base, draws, n=4, seed=0, workers=workers)  # compile/load outside timing
+    walls, kernels = [], []
+    last = None
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        last = ds.monte_carlo(base, draws, n=n, seed=r, workers=workers)
+        walls.append(time.perf_counter() - t0)
+        kernels.append(last.kernel_time_s)
+    assert last is not None
+    codes = [s.name for s in last.status]
+    return {"runs": n, "median_s": statistics.median(walls), "min_s": min(walls),
+            "repeats": repeats, "all_s": walls, "kernel_median_s": statistics.median(kernels),
+            "prep_median_s": statistics.median(w - k for w, k in zip(walls, kernels,
+                                                                      strict=True)),
+            "per_run_ms": statistics.median(walls) / n * 1e3, "workers": last.workers,
+            "status_counts": {c: codes.count(c) for c in sorted(set(codes))},
+            "IAE_range": [float(np.nanmin(last.metric("IAE"))),
+                          float(np.nanmax(last.metric("IAE")))],
+            "what": "ds.monte_carlo, m, c, k ~ nominal·(1 + U(−0.3, 0.3)), record=False"}
+
+
+# ----------------------------------------------------------------------------- B3
+def b3(repeats: int) -> dict[str, Any]:
+    if "liu2016/mimo3" not in ds.builtin_names():
+        return {"pending": "no liu2016 scenario yet"}
+    out: dict[str, Any] = {}
+    for label, ov in (("corrected (reaches 15 s)", {"controller.variant": "corrected"}),
+                      ("printed (stops early)", {})):
+        sc = ds.scenario("liu2016/mimo3").with_(**ov)
+        res = ds.simulate(sc, record=False, on_failure="ignore")
+        kern = []
+
+        def one(sc: ds.Scenario = sc, kern: list[float] = kern) -> None:
+            kern.append(ds.simulate(sc, record=False, on_failure="ignore")
+                        .settings["wall_time_s"])
+
+        line = timed(one, repeats)
+        steps = res.settings["steps_done"]
+        km = statistics.median(kern[-repeats:])
+        out[label] = {**line, "kernel_median_s": km, "steps_done": steps,
+                      "status": res.status.message, "t_final": sc.simulation.t_final,
+                      "dt": sc.simulation.dt,
+                      "ns_per_step_kernel": km / max(steps, 1) * 1e9}
+    return out
+
+
+# ----------------------------------------------------------------------------- B4
+def _run_cli(args: list[str], env: dict[str, str], timeout: float) -> tuple[float, int, str]:
+    t0 = time.perf_counter()
+    p = subprocess.run(args, capture_output=True, text=True, env=env, timeout=timeout,
+                       check=False)
+    return time.perf_counter() - t0, p.returncode, (p.stderr or p.stdout)[-500:]
+
+
+COMPILE_ONLY = ("import dynsurf as ds; "
+                "ds.simulate(ds.scenario('chen2016/smd-case1').with_(**{'simulation.t_final': "
+                "0.01, 'simulation.dt': 1e-3}), on_failure='ignore'); "
+                "ds.simulate(ds.scenario('liu2016/mimo3').with_(**{'simulation.t_final': "
+                "0.01}), on_failure='ignore')")
+
+
+def b4(cold_repeats: int, warm_repeats: int, study: str) -> dict[str, Any]:
+    exe = shutil.which("dynsurf")
+    cmd = [exe, "reproduce", study] if exe else [sys.executable, "-m", "dynsurf.cli",
+                                                  "reproduce", study]
+    out: dict[str, Any] = {"command": " ".join(["dynsurf", "reproduce", study, "--out", "DIR"])}
+    cold, warm, comp = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(cold_repeats):
+            cache = Path(tmp) / f"cache{r}"
+            env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
+            wall, rc, tail = _run_cli([*cmd, "--out", str(Path(tmp) / f"out{r}")], env, 3600)
+            if rc != 0:
+                return {**out, "error": tail}
+            cold.append(wall)
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "cache0"))
+        for r in range(warm_repeats):
+            wall, rc, tail = _run_cli([*cmd, "--out", str(Path(tmp) / f"warm{r}")], env, 3600)
+            if rc != 0:
+                return {**out, "error": tail}
+            warm.append(wall)
+        for r in range(cold_repeats):
+            env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / f"compile{r}"))
+            wall, rc, tail = _run_cli([sys.executable, "-c", COMPILE_ONLY], env, 3600)
+            if rc != 0:
+                return {**out, "error": tail}
+            comp.append(wall)
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "compile0"))
+        imp, _, _ = _run_cli([sys.executable, "-c", COMPILE_ONLY], env, 600)
+    out["cold"] = {"median_s": statistics.median(cold), "min_s": min(cold), "all_s": cold}
+    out["warm"] = {"median_s": statistics.median(warm), "min_s": min(warm), "all_s": warm}
+    out["compile_only_cold"] = {"median_s": statistics.median(comp), "all_s": comp,
+                                "what": "fresh process: import + one tiny P1 and P2 run, "
+                                        "empty numba cache"}
+    out["compile_only_warm_s"] = imp
+    return out
+
+
+# ----------------------------------------------------------------------------- profile
+def profile_p1() -> dict[str, Any]:
+    """Where the time of one P1 step goes (ns), measured inside compiled loops."""
+    from numba import njit
+
+    sc = b1_scenario()
+    pk = pack(sc)
+    x = pk.x0.copy()
+    m = pk.m0.copy()
+    w = np.zeros(int(pk.ip[IP_NW]))
+    info = np.zeros(4)
+    dx = np.zeros_like(x)
+    sig = np.zeros(len(pk.signal_names))
+    chen.init(0.0, x, m, pk.p, pk.ip, w, info)
+
+    @njit
+    def rhs_loop(n: int, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+                 dx: np.ndarray, w: np.ndarray, info: np.ndarray) -> float:
+        x, m, p, ip = borrowed(x), borrowed(m), borrowed(p), borrowed(ip)  # as the kernel does
+        dx, w, info = borrowed(dx), borrowed(w), borrowed(info)
+        s = 0.0
+        for i in range(n):
+            chen.rhs(i * 1e-4, x, m, p, ip, dx, w, False, info)  # new t: no cache
+            s += dx[1]
+        return s
+
+    @njit
+    def signals_loop(n: int, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+                     sig: np.ndarray, w: np.ndarray, info: np.ndarray) -> float:
+        x, m, p, ip = borrowed(x), borrowed(m), borrowed(p), borrowed(ip)
+        sig, w, info = borrowed(sig), borrowed(w), borrowed(info)
+        s = 0.0
+        for i in range(n):
+            chen.signals(i * 1e-4, x, m, p, ip, sig, w, False, info)
+            s += sig[5]
+        return s
+
+    @njit
+    def math_loop(n: int) -> float:
+        # the transcendental calls of one step: 4 laws (tanh, 2 exp), reference at 2 times
+        # (sin, cos), disturbance at 4 stages (sin)
+        s = 0.0
+        for i in range(n):
+            a = 1e-6 * i
+            for j in range(4):
+                b = a + 0.01 * j
+                s += math.tanh(b + 0.1) + math.exp(-b) + math.exp(b - 1.0) + math.sin(b + 2.0)
+            for j in range(2):
+                b = a + 0.01 * j
+                s += math.sin(b + 1.0) + math.cos(b + 1.0)
+        return s
+
+    def per_call(f: Callable[..., Any], *args: Any, n: int = 200_000) -> float:
+        f(10, *args)
+        best = math.inf
+        for _ in range(5):
+            t0 = time.perf_counter()
+            f(n, *args)
+            best = min(best, (time.perf_counter() - t0) / n * 1e9)
+        return best
+
+    step = []
+    for _ in range(20):
+        step.append(ds.simulate(sc, record=False).settings["wall_time_s"])
+    return {"ns_per_step": min(step) / sc.simulation.n_steps * 1e9,
+            "ns_per_rhs_full_evaluation": per_call(rhs_loop, x, m, pk.p, pk.ip, dx, w, info),
+            "ns_per_signals": per_call(signals_loop, x, m, pk.p, pk.ip, sig, w, info),
+            "ns_transcendentals_per_step": per_call(math_loop),
+            "evaluations_per_step": "4 control-law evaluations (RK4 stages 2-4 and the "
+                                    "accepted-point signals, reused as the next stage 1)"}
+
+
+# ----------------------------------------------------------------------------- report
+def fmt_s(v: float) -> str:
+    if v < 1e-2:
+        return f"{v * 1e3:.2f} ms"
+    if v < 10:
+        return f"{v * 1e3:.0f} ms" if v < 1 else f"{v:.2f} s"
+    return f"{v:.1f} s"
+
+
+def report(res: dict[str, Any]) -> str:
+    lines = [f"machine: {res['machine']['cpu']}, {res['machine']['cores']} cores, load "
+             f"{res['machine'].get('loadavg_1_5_15')}"]
+    if "B1" in res:
+        b = res["B1"]
+        acc = b["accuracy"]
+        lines.append(f"B1  reference IAE {acc['reference']['IAE']:.12g} "
+                     f"({acc['reference']['method']}); dt={acc['dt']:g}: rel err "
+                     f"{acc['rel_err']:.2e}; scipy rtol={b['scipy_tolerance']['rtol']:g}")
+        for name, v in b["lines"].items():
+            if "median_s" not in v:
+                lines.append(f"    {name:48s} {v}")
+                continue
+            lines.append(f"    {name:48s} median {fmt_s(v['median_s']):>9s}  min "
+                         f"{fmt_s(v['min_s']):>9s}  rel err {v['rel_err']:.1e}  "
+                         f"x{v['x_slower_than_dynsurf']:.0f}")
+    if "B2" in res:
+        v = res["B2"]
+        lines.append(f"B2  {v['runs']} runs: median {fmt_s(v['median_s'])} (kernel "
+                     f"{fmt_s(v['kernel_median_s'])}, preparation {fmt_s(v['prep_median_s'])})"
+                     f", {v['per_run_ms']:.2f} ms/run, {v['status_counts']}")
+    if "B3" in res:
+        for name, v in res["B3"].items():
+            if isinstance(v, dict) and "median_s" in v:
+                lines.append(f"B3  {name:30s} median {fmt_s(v['median_s'])} (kernel "
+                             f"{fmt_s(v['kernel_median_s'])}, {v['steps_done']} steps, "
+                             f"{v['ns_per_step_kernel']:.0f} ns/step) {v['status']}")
+            else:
+                lines.append(f"B3  {name}: {v}")
+    if "B4" in res:
+        v = res["B4"]
+        if "error" in v:
+            lines.append(f"B4  error: {v['error']}")
+        else:
+            lines.append(f"B4  {v['command']}: cold {fmt_s(v['cold']['median_s'])}, warm "
+                         f"{fmt_s(v['warm']['median_s'])}; compile alone (cold) "
+                         f"{fmt_s(v['compile_only_cold']['median_s'])}")
+    if "profile" in res:
+        lines.append(f"P1 step profile (ns): {json.dumps(res['profile'])}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--b1", action="store_true", help="single run vs scipy / python-control")
+    ap.add_argument("--b2", action="store_true", help="Monte Carlo")
+    ap.add_argument("--b3", action="store_true", help="P2 study run")
+    ap.add_argument("--b4", action="store_true", help="dynsurf reproduce cold / warm")
+    ap.add_argument("--profile", action="store_true", help="per-step cost breakdown of P1")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats, 1 000-run B2")
+    ap.add_argument("--no-control", action="store_true", help="skip python-control in B1")
+    ap.add_argument("--mc-runs", type=int, default=None, help="B2 runs (default 10 000)")
+    ap.add_argument("--workers", type=int, default=None, help="B2 threads (default: all)")
+    ap.add_argument("--study", default="all", help="B4 study (default: all)")
+    ap.add_argument("--out", type=Path, default=RESULTS, help="JSON file to merge into")
+    a = ap.parse_args(argv)
+    if not (a.b1 or a.b2 or a.b3 or a.b4 or a.profile):
+        a.b1 = a.b2 = a.b3 = a.b4 = a.profile = True
+    q = a.quick
+    res: dict[str, Any] = {"machine": machine(), "when": time.strftime("%Y-%m-%d %H:%M:%S")}
+    if a.b1:
+        res["B1"] = b1(repeats=10 if q else 30, slow_repeats=1 if q else 3,
+                       with_control=not a.no_control)
+    if a.b2:
+        res["B2"] = b2(a.mc_runs or (1000 if q else 10_000), 1 if q else 3, a.workers)
+    if a.b3:
+        res["B3"] = b3(3 if q else 5)
+    if a.profile:
+        res["profile"] = profile_p1()
+    if a.b4:
+        res["B4"] = b4(1 if q else 2, 2 if q else 3, a.study)
+    res["machine"]["loadavg_end"] = list(os.getloadavg())
+    print(report(res))
+    old = json.loads(a.out.read_text()) if a.out.exists() else {}
+    old.update(res)
+    a.out.write_text(json.dumps(old, indent=2, default=str) + "\n")
+    print(f"wrote {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
