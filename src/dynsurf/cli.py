@@ -71,6 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
                      help="output folder (default: ./out)")
     rep.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)
+
+    from dynsurf.sweeps.cli import add_sweep_parser
+
+    add_sweep_parser(sub)
     return ap
 
 
@@ -284,6 +288,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_list(stdout)
         if args.command == "run":
             return cmd_run(args, stdout)
+        if args.command == "sweep":
+            return args.func(args)
         return cmd_reproduce(args, stdout, stderr)
     except CliError as err:
         print(f"dynsurf: error: {err}", file=stderr)
