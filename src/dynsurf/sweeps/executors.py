@@ -238,7 +238,14 @@ def run_local(tasks: list[ChunkTask], on_result: OnResult, *, workers: int,
             while (queue or inflight) and not broken:
                 while queue and len(inflight) < window:
                     t = queue.popleft()
-                    inflight[pool.submit(run_chunk_task, t)] = t
+                    try:
+                        inflight[pool.submit(run_chunk_task, t)] = t
+                    except BrokenProcessPool:  # a worker died while we were submitting
+                        queue.appendleft(t)
+                        broken = True
+                        break
+                if broken:
+                    break
                 done, _ = wait(inflight, return_when=FIRST_COMPLETED)
                 for f in done:
                     try:
