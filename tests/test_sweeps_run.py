@@ -246,7 +246,6 @@ def test_table3_sweep_equals_single_runs(tmp_path):
     assert [f.name for f in s.files] == ["IAE_vs_actuator_v_max.png"]
 
 
-@pytest.mark.slow
 def test_table4_sweep_equals_single_runs(tmp_path):
     out = tmp_path / "t4"
     run_sweep("chen2016-table4", out, progress=False)
