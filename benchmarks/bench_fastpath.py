@@ -583,6 +583,8 @@ def report(res: dict[str, Any]) -> str:
                      f", {v['per_run_ms']:.2f} ms/run, {v['status_counts']}")
     if "B3" in res:
         for name, v in res["B3"].items():
+            if name in ("loadavg_before_after", "when"):
+                continue
             if isinstance(v, dict) and "median_s" in v:
                 lines.append(f"B3  {name:30s} median {fmt_s(v['median_s'])} (kernel "
                              f"{fmt_s(v['kernel_median_s'])}, {v['steps_done']} steps, "
@@ -620,17 +622,25 @@ def main(argv: list[str] | None = None) -> int:
         a.b1 = a.b2 = a.b3 = a.b4 = a.profile = True
     q = a.quick
     res: dict[str, Any] = {"machine": machine(), "when": time.strftime("%Y-%m-%d %H:%M:%S")}
+    todo: list[tuple[str, Callable[[], dict[str, Any]]]] = []
     if a.b1:
-        res["B1"] = b1(repeats=10 if q else 30, slow_repeats=1 if q else 3,
-                       with_control=not a.no_control)
+        todo.append(("B1", lambda: b1(repeats=10 if q else 30, slow_repeats=1 if q else 3,
+                                      with_control=not a.no_control)))
     if a.b2:
-        res["B2"] = b2(a.mc_runs or (1000 if q else 10_000), 1 if q else 3, a.workers)
+        todo.append(("B2", lambda: b2(a.mc_runs or (1000 if q else 10_000), 1 if q else 3,
+                                      a.workers)))
     if a.b3:
-        res["B3"] = b3(3 if q else 5)
+        todo.append(("B3", lambda: b3(3 if q else 5)))
     if a.profile:
-        res["profile"] = profile_p1()
+        todo.append(("profile", profile_p1))
     if a.b4:
-        res["B4"] = b4(1 if q else 2, 2 if q else 3, a.study)
+        todo.append(("B4", lambda: b4(1 if q else 2, 2 if q else 3, a.study)))
+    for name, fn in todo:
+        load0 = list(os.getloadavg())
+        res[name] = fn()
+        # the machine may be shared: keep the load around each measurement
+        res[name]["loadavg_before_after"] = [load0, list(os.getloadavg())]
+        res[name]["when"] = time.strftime("%Y-%m-%d %H:%M:%S")
     res["machine"]["loadavg_end"] = list(os.getloadavg())
     print(report(res))
     old = json.loads(a.out.read_text()) if a.out.exists() else {}
