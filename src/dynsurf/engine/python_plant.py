@@ -98,11 +98,9 @@ class PythonPlant:
 
 
 def _rebind(func: Any, **names: Any) -> types.FunctionType:
-    """A new Python function with ``func``'s code and some globals replaced."""
+    """``func``'s Python code with some globals replaced (the kernel's own rebinding helper)."""
     py = getattr(func, "py_func", func)
-    glb = dict(py.__globals__)
-    glb.update(names)
-    return types.FunctionType(py.__code__, glb, py.__name__, py.__defaults__, py.__closure__)
+    return kernel._function(py, py.__name__, **names)
 
 
 def interpreted_kernel(plant: PythonPlant) -> Callable[..., int]:
