@@ -1,11 +1,14 @@
-"""Batched runs: many closed loops in one compiled, multi-threaded call.
+"""Batched runs: many closed loops, spread over threads, each through the one kernel call.
 
-:func:`simulate_batch` packs every run (:func:`dynsurf.engine.simulate.pack`), groups the runs
-whose packed arrays have the same sizes, and runs each group in one compiled call that loops
-over the runs with ``numba.prange`` and calls the same family kernel
-(:func:`~dynsurf.engine.dispatch.kernel_for`) as :func:`dynsurf.simulate` for every run.
-Each run therefore performs the same operations in the same order as when it is run alone,
-and its metrics, status and final state are equal to the last bit (``tests/test_batch.py``).
+:func:`simulate_batch` builds and packs every run (:func:`dynsurf.engine.simulate.pack`) and
+hands it to :func:`dynsurf.engine.simulate.run_packed`, the function that starts every
+compiled run, :func:`dynsurf.simulate` included.  The family kernels are compiled with
+``nogil=True``, so ``workers`` threads run kernels in parallel while the calling thread
+prepares the next runs.  Each run therefore performs the same operations in the same order
+as when it is run alone, and its metrics, status, final state and signals are equal to the
+last bit (``tests/test_batch.py``), whatever the number of threads.  No second compiled loop
+exists for batches (a ``prange`` loop over the kernel took as long to compile as the kernel
+itself).
 
 Without ``record`` a run keeps only its metric accumulators, status and final state: the
 memory of a batch does not grow with the number of steps.  :func:`monte_carlo` draws the
@@ -24,9 +27,10 @@ Examples
 
 from __future__ import annotations
 
-import functools
 import math
+import queue
 import re
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -34,14 +38,18 @@ from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
-from numba import njit, prange
 from pydantic import ValidationError
 
-from dynsurf.engine import dispatch
-from dynsurf.engine.kernel import _function
-from dynsurf.engine.layout import ACC_SIZE, IP_FAMILY, IP_NSIG
+from dynsurf.engine.layout import IP_FAMILY, IP_NSIG
 from dynsurf.engine.packing import Packed
-from dynsurf.engine.simulate import KernelSettings, kernel_settings, make_result, pack, status_of
+from dynsurf.engine.simulate import (
+    KernelSettings,
+    kernel_settings,
+    make_result,
+    pack,
+    run_packed,
+    status_of,
+)
 from dynsurf.metrics import tracking_metrics
 from dynsurf.results.result import Result, Status
 from dynsurf.scenarios.loader import (
@@ -58,39 +66,6 @@ if TYPE_CHECKING:  # pragma: no cover
 
 METRIC_NAMES = ("IAE", "ISDE", "IAV", "ISDV", "ISE", "ITAE", "max_abs_e", "RMS_e", "max_abs_v")
 DISTRIBUTIONS = ("uniform", "normal", "rel_uniform", "rel_normal")
-
-
-run_kernel = None  # bound per family by _group_kernel
-
-
-def _run_group_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray,
-                   dt: np.ndarray, n_steps: np.ndarray, sampled: np.ndarray,
-                   ts_steps: np.ndarray, stride: np.ndarray, record: bool, sig_rec: np.ndarray,
-                   midx: np.ndarray, t_window: np.ndarray, acc: np.ndarray, bound: np.ndarray,
-                   x_end: np.ndarray, info: np.ndarray, done: np.ndarray) -> None:
-    """Run ``len(x0)`` closed loops, one family-kernel call per run, in parallel.
-
-    Every argument is the per-run stack (first axis = run) of the argument of the same name
-    of the step loop; ``record`` is shared and ``done`` receives the accepted steps.
-    """
-    for i in prange(x0.shape[0]):
-        done[i] = run_kernel(x0[i], m0[i], p[i], ip[i], 0.0, dt[i], n_steps[i], sampled[i],
-                             ts_steps[i], stride[i], record, sig_rec[i], midx[i], t_window[i],
-                             acc[i], bound[i], x_end[i], info[i])
-
-
-@functools.cache
-def _group_kernel(code: int) -> Any:
-    """The parallel batch loop of one family, compiled lazily and cached on disk."""
-    name = f"_run_group_{dispatch.tag(code)}"
-    src = _function(_run_group_src, name, run_kernel=dispatch.kernel_for(code))
-    return njit(parallel=True, cache=True)(src)
-
-
-def _run_group(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray,
-               *args: Any) -> None:
-    """Dispatch a homogeneous group to its family's parallel loop."""
-    _group_kernel(int(ip[0][IP_FAMILY]))(x0, m0, p, ip, *args)
 
 
 @dataclass
@@ -116,11 +91,12 @@ class BatchResult:
     wall_time_s : float
         Wall time of the whole call (packing and result assembly included).
     kernel_time_s : float
-        Wall time spent in the compiled calls.
+        Sum over runs of the wall time of their kernel calls (with several threads it
+        exceeds ``wall_time_s``).
     groups : int
-        Number of compiled calls (runs with different array sizes go to different calls).
+        Number of distinct packed layouts (family and array sizes) among the runs.
     workers : int
-        Threads used.
+        Threads that ran kernels.
     state_names : list of list of str
         Names of the entries of each run's final state.
     """
@@ -191,7 +167,9 @@ def _check_workers(workers: int | None) -> int:
 
 
 def _runs(base: Scenario | None, overrides: Sequence[dict[str, Any]] | None,
-          scenarios: Sequence[Scenario] | None) -> tuple[list[Scenario], list[dict[str, Any]]]:
+          scenarios: Sequence[Scenario] | None
+          ) -> tuple[Callable[[int], Scenario], int, list[dict[str, Any]]]:
+    """``(make, n, overrides)``: ``make(i)`` builds (and validates) run ``i`` on demand."""
     if scenarios is not None:
         if overrides is not None:
             raise ValueError("give overrides or scenarios, not both")
@@ -200,13 +178,13 @@ def _runs(base: Scenario | None, overrides: Sequence[dict[str, Any]] | None,
         if bad:
             raise ValueError(f"scenarios[{bad[0]}] must be a Scenario "
                              f"(got {type(scs[bad[0]]).__name__})")
-        return scs, [{} for _ in scs]
+        return scs.__getitem__, len(scs), [{} for _ in scs]
     if not isinstance(base, Scenario):
         raise ValueError(f"base must be a Scenario (got {type(base).__name__})")
     if overrides is None:
-        return [base], [{}]
+        return (lambda i: base), 1, [{}]
     ovs = [dict(ov) for ov in overrides]
-    return with_overrides_many(base, ovs), ovs
+    return _OverrideBuilder(base, ovs), len(ovs), ovs
 
 
 def _copy_plain(obj: Any) -> Any:
@@ -221,34 +199,46 @@ def _has_table(v: Any) -> bool:
     return isinstance(v, dict) or (isinstance(v, list) and any(_has_table(x) for x in v))
 
 
-def with_overrides_many(base: Scenario, overrides: Sequence[dict[str, Any]]) -> list[Scenario]:
-    """``[with_overrides(base, ov) for ov in overrides]``, about three times faster.
+class _OverrideBuilder:
+    """Builds ``with_overrides(base, overrides[i])`` for any ``i``, about three times faster.
 
     The base scenario is dumped once and its plain mapping copied per run, instead of being
     dumped, deep-copied and scanned for provenance tables per run; validation is the same
-    (:meth:`Scenario.model_validate`, one-line :class:`ScenarioError`).  An override whose
-    value is a table (which may carry ``{value, tag, note}``) goes through
-    :func:`~dynsurf.scenarios.loader.with_overrides` itself.
+    (:meth:`Scenario.model_validate`, one-line :class:`ScenarioError` naming
+    ``overrides[i]``).  An override whose value is a table (which may carry ``{value, tag,
+    note}``) goes through :func:`~dynsurf.scenarios.loader.with_overrides` itself.
     """
-    data = scenario_dict(base)
-    out: list[Scenario] = []
-    for i, ov in enumerate(overrides):
+
+    def __init__(self, base: Scenario, overrides: Sequence[dict[str, Any]]) -> None:
+        self.base = base
+        self.overrides = overrides
+        self.data = scenario_dict(base)
+
+    def __call__(self, i: int) -> Scenario:
+        ov = self.overrides[i]
         src = f"overrides[{i}]"
         if not ov:
-            out.append(base)
-        elif any(_has_table(v) for v in ov.values()):
-            out.append(with_overrides(base, ov, src=src))
-        else:
-            d = _copy_plain(data)
-            for path, value in ov.items():
-                set_path(d, path, value)
-            d["provenance"] = {}
-            try:
-                sc = Scenario.model_validate(d)
-            except ValidationError as err:
-                raise ScenarioError(format_validation_error(err, src)) from None
-            out.append(sc.model_copy(update={"provenance": base.provenance}))
-    return out
+            return self.base
+        if any(_has_table(v) for v in ov.values()):
+            return with_overrides(self.base, ov, src=src)
+        d = _copy_plain(self.data)
+        for path, value in ov.items():
+            set_path(d, path, value)
+        d["provenance"] = {}
+        try:
+            sc = Scenario.model_validate(d)
+        except ValidationError as err:
+            raise ScenarioError(format_validation_error(err, src)) from None
+        return sc.model_copy(update={"provenance": self.base.provenance})
+
+
+def with_overrides_many(base: Scenario, overrides: Sequence[dict[str, Any]]) -> list[Scenario]:
+    """``[with_overrides(base, ov) for ov in overrides]``, about three times faster.
+
+    See :class:`_OverrideBuilder`, which :func:`simulate_batch` uses run by run.
+    """
+    make = _OverrideBuilder(base, [dict(ov) for ov in overrides])
+    return [make(i) for i in range(len(overrides))]
 
 
 def _check_scenario(i: int, sc: Scenario) -> None:
@@ -280,7 +270,7 @@ def _metrics(acc: np.ndarray, packed: Packed, done: int, dt: float) -> dict[str,
 def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | None = None,
                    *, scenarios: Sequence[Scenario] | None = None, record: bool = False,
                    workers: int | None = None) -> BatchResult:
-    """Simulate many closed loops in compiled, parallel calls.
+    """Simulate many closed loops, the compiled kernel calls spread over threads.
 
     Parameters
     ----------
@@ -297,7 +287,9 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
         Keep every run's time series (:attr:`BatchResult.results`).  Without it memory does
         not grow with the number of steps.
     workers : int, optional
-        Threads (``1 … numba.config.NUMBA_NUM_THREADS``); default numba's current setting.
+        Threads that run kernels (``1 … numba.config.NUMBA_NUM_THREADS``); default
+        ``numba.get_num_threads()`` (all cores unless set lower).  The calling thread builds,
+        validates and packs the runs meanwhile.
 
     Returns
     -------
@@ -310,92 +302,101 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
 
     Notes
     -----
-    Runs are grouped by the sizes of their packed arrays; each group is one compiled call.
-    Each run calls the same kernel as :func:`dynsurf.simulate` with the same arguments, so its
-    metrics, status, final state and (recorded) signals equal those of the run made alone to
-    the last bit.  A run that diverges stops with its status; the others are unaffected.
+    Each run goes through :func:`~dynsurf.engine.simulate.run_packed`, the same call as
+    :func:`dynsurf.simulate` makes, so its metrics, status, final state and (recorded)
+    signals equal those of the run made alone to the last bit; runs of different families or
+    sizes may be mixed freely.  An invalid run raises before or while the batch runs (the
+    runs are validated as they are started), naming ``overrides[i]``.
+    A run that diverges stops with its status; the others are unaffected.
     Metrics come from the online accumulators (every accepted step, whatever
     ``record_every``), over ``steps_done · dt``, as in :meth:`Result.metrics`.
     """
     t_start = time.perf_counter()
     nthreads = _check_workers(workers)
-    scs, ovs = _runs(base, overrides, scenarios)
-    for i, sc in enumerate(scs):
-        _check_scenario(i, sc)
-    packs = [pack(sc) for sc in scs]
-    kss = [kernel_settings(sc) for sc in scs]
-    groups: dict[tuple[Any, ...], list[int]] = {}
-    for i, (pk, ks) in enumerate(zip(packs, kss, strict=True)):
-        groups.setdefault(_group_key(pk, ks, record), []).append(i)
-    n = len(scs)
+    make, n, ovs = _runs(base, overrides, scenarios)
     metrics: list[dict[str, float]] = [{} for _ in range(n)]
     status: list[Status] = [Status() for _ in range(n)]
     final: list[np.ndarray] = [np.zeros(0) for _ in range(n)]
+    names: list[list[str]] = [[] for _ in range(n)]
     steps = np.zeros(n, dtype=np.int64)
     results: list[Result] | None = [None] * n if record else None  # type: ignore[list-item]
-    kernel_time = 0.0
-    old_threads = numba.get_num_threads()
-    numba.set_num_threads(nthreads)
-    try:
-        for idx in groups.values():
-            out = _run(packs, kss, idx, record)
-            kernel_time += out["wall"]
-            for j, i in enumerate(idx):
-                pk = packs[i]
-                done = int(out["done"][j])
-                steps[i] = done
-                final[i] = out["x_end"][j].copy()
-                status[i] = status_of(pk, out["info"][j])
-                metrics[i] = _metrics(out["acc"][j], pk, done, kss[i].dt)
-                if results is not None:
-                    results[i] = make_result(scs[i], pk, kss[i], done, out["sig_rec"][j],
-                                             out["acc"][j], out["info"][j], True,
-                                             out["wall"] / len(idx), "compiled (batch)")
-    finally:
-        numba.set_num_threads(old_threads)
+    walls = np.zeros(n)
+    layouts: set[tuple[Any, ...]] = set()
+
+    def finish(i: int, sc: Scenario, pk: Packed, ks: KernelSettings) -> None:
+        out = run_packed(pk, ks, record)
+        walls[i] = out.wall
+        steps[i] = out.done
+        final[i] = out.x_end
+        names[i] = list(pk.state_names)
+        status[i] = status_of(pk, out.info)
+        metrics[i] = _metrics(out.acc, pk, out.done, ks.dt)
+        if results is not None:
+            results[i] = make_result(sc, pk, ks, out.done, out.sig_rec, out.acc, out.info,
+                                     True, out.wall, "compiled (batch)")
+
+    def prepare(i: int) -> tuple[int, Scenario, Packed, KernelSettings]:
+        sc = make(i)
+        _check_scenario(i, sc)
+        pk = pack(sc)
+        ks = kernel_settings(sc)
+        layouts.add(_group_key(pk, ks, record))
+        return i, sc, pk, ks
+
+    _pipeline(n, prepare, finish, nthreads)
     return BatchResult(metrics=metrics, status=status, final_state=final, steps_done=steps,
                        overrides=ovs, results=results, wall_time_s=time.perf_counter() - t_start,
-                       kernel_time_s=kernel_time, groups=len(groups), workers=nthreads,
-                       state_names=[list(pk.state_names) for pk in packs])
+                       kernel_time_s=float(walls.sum()), groups=len(layouts),
+                       workers=nthreads, state_names=names)
 
 
-def _run(packs: list[Packed], kss: list[KernelSettings], idx: list[int],
-         record: bool) -> dict[str, Any]:
-    """Stack the arrays of the runs ``idx`` (same sizes) and make one compiled call."""
-    g = len(idx)
-    pk0 = packs[idx[0]]
-    nsig = int(pk0.ip[IP_NSIG])
-    n_rec = kss[idx[0]].n_rec if record else 1
-    arr = {
-        "x0": np.stack([packs[i].x0 for i in idx]).astype(float),
-        "m0": np.stack([packs[i].m0 for i in idx]).astype(float),
-        "p": np.stack([packs[i].p for i in idx]).astype(float),
-        "ip": np.stack([packs[i].ip for i in idx]).astype(np.int64),
-        "midx": np.stack([packs[i].metric_idx for i in idx]).astype(np.int64),
-    }
-    ks = [kss[i] for i in idx]
-    dt = np.array([k.dt for k in ks], dtype=float)
-    n_steps = np.array([k.n_steps for k in ks], dtype=np.int64)
-    sampled = np.array([k.sampled for k in ks], dtype=np.bool_)
-    ts_steps = np.array([k.ts_steps for k in ks], dtype=np.int64)
-    stride = np.array([k.stride for k in ks], dtype=np.int64)
-    t_window = np.array([k.t_window for k in ks], dtype=float)
-    bound = np.array([k.bound for k in ks], dtype=float)
-    sig_rec = np.zeros((g, n_rec, nsig))
-    acc = np.zeros((g, arr["midx"].shape[1], ACC_SIZE))
-    x_end = np.zeros_like(arr["x0"])
-    info = np.zeros((g, 4))
-    done = np.zeros(g, dtype=np.int64)
-    old_chunk = numba.set_parallel_chunksize(1)  # dynamic: runs of unequal length balance
-    t0 = time.perf_counter()
+_STOP = object()
+
+
+def _pipeline(n: int, prepare: Callable[[int], Any], finish: Callable[..., None],
+              nthreads: int) -> None:
+    """Prepare items ``0 … n-1`` in this thread and finish them in ``nthreads`` threads.
+
+    Preparing (validation, packing) holds the GIL; finishing is mostly a kernel call that
+    releases it, so the two overlap.  The first exception, from either side, stops the
+    pipeline and is raised here once every thread has ended.
+    """
+    todo: queue.Queue[Any] = queue.Queue(maxsize=4 * nthreads + 8)
+    errors: list[BaseException] = []
+    failed = threading.Event()
+
+    def work() -> None:
+        while True:
+            item = todo.get()
+            if item is _STOP:
+                return
+            if failed.is_set():
+                continue  # drain
+            try:
+                finish(*item)
+            except BaseException as err:  # noqa: BLE001 - re-raised by the caller
+                errors.append(err)
+                failed.set()
+
+    threads = [threading.Thread(target=work, name=f"dynsurf-batch-{k}", daemon=True)
+               for k in range(nthreads)]
+    for th in threads:
+        th.start()
     try:
-        _run_group(arr["x0"], arr["m0"], arr["p"], arr["ip"], dt, n_steps, sampled, ts_steps,
-                   stride, record, sig_rec, arr["midx"], t_window, acc, bound, x_end, info,
-                   done)
+        for i in range(n):
+            if failed.is_set():
+                break
+            todo.put(prepare(i))
+    except BaseException as err:
+        errors.insert(0, err)
+        failed.set()
     finally:
-        numba.set_parallel_chunksize(old_chunk)
-    return {"wall": time.perf_counter() - t0, "done": done, "x_end": x_end, "info": info,
-            "acc": acc, "sig_rec": sig_rec}
+        for _ in threads:
+            todo.put(_STOP)
+        for th in threads:
+            th.join()
+    if errors:
+        raise errors[0]
 
 
 # ----------------------------------------------------------------------------- Monte Carlo

@@ -292,4 +292,4 @@ def make_kernel(tag: str, fam: Any) -> Callable[..., int]:
     py_kernel, py_sample = loop_functions(tag, fam)
     sample = njit(cache=True, inline="always", _nrt=False)(py_sample)
     py_kernel.__globals__["_sample"] = sample
-    return njit(cache=True)(py_kernel)
+    return njit(cache=True, nogil=True)(py_kernel)

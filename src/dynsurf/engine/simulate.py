@@ -124,6 +124,35 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
         kernel = interpreted_kernel(plant)
         engine = "interpreted (Python plant)"
     ks = kernel_settings(sc)
+    out = run_packed(packed, ks, record, kernel)
+    res = make_result(sc, packed, ks, out.done, out.sig_rec, out.acc, out.info, record,
+                      out.wall, engine)
+    return _finish(res, on_failure)
+
+
+@dataclass
+class KernelOutput:
+    """What one kernel call produced (the arrays it filled and its wall time)."""
+
+    done: int
+    sig_rec: np.ndarray
+    acc: np.ndarray
+    info: np.ndarray
+    x_end: np.ndarray
+    wall: float
+
+
+def run_packed(packed: Packed, ks: KernelSettings, record: bool,
+               kernel: Any = None) -> KernelOutput:
+    """Allocate the output arrays of one run and make its kernel call.
+
+    The one place a compiled run is started: :func:`simulate` and
+    :func:`dynsurf.engine.batch.simulate_batch` both call it, so a run of a batch gets the
+    same kernel with the same arguments as the same run made alone.  The family kernel is
+    compiled with ``nogil=True``: calls from several threads run in parallel.
+    """
+    if kernel is None:
+        kernel = dispatch.kernel_for(packed.ip)
     sig_rec = np.zeros((ks.n_rec if record else 1, int(packed.ip[IP_NSIG])))
     midx = packed.metric_idx
     acc = np.zeros((midx.size, ACC_SIZE))
@@ -133,9 +162,7 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
     done = kernel(packed.x0, packed.m0, packed.p, packed.ip, 0.0, ks.dt, ks.n_steps,
                   ks.sampled, ks.ts_steps, ks.stride, record, sig_rec, midx, ks.t_window, acc,
                   ks.bound, x_end, info)
-    wall = time.perf_counter() - t_start
-    res = make_result(sc, packed, ks, done, sig_rec, acc, info, record, wall, engine)
-    return _finish(res, on_failure)
+    return KernelOutput(int(done), sig_rec, acc, info, x_end, time.perf_counter() - t_start)
 
 
 @dataclass(frozen=True)
