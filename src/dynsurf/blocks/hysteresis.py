@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from dynsurf.blocks.plants_mimo import njit_norc
 
 __all__ = [
     "RK4_REAL_STABILITY_LIMIT",
@@ -54,7 +54,7 @@ __all__ = [
 RK4_REAL_STABILITY_LIMIT = 2.785
 
 
-@njit(cache=True)
+@njit_norc
 def hysteresis_bound(c, xi, B):
     """Steady-state magnitude of ``u - c v`` for the backlash-like hysteresis.
 
@@ -77,7 +77,7 @@ def hysteresis_bound(c, xi, B):
     return (c - B) / xi  # P2 eq. 3: |b_j| <= D, steady state of b_j = u_j - c_j v_j
 
 
-@njit(cache=True)
+@njit_norc
 def backlash_step(u0, v0, v1, c, xi, B):
     """Exact update of the hysteresis output over a step with monotone input.
 
@@ -107,7 +107,7 @@ def backlash_step(u0, v0, v1, c, xi, B):
     return c * v1 + w_star + (u0 - c * v0 - w_star) * math.exp(-xi * abs(dv))
 
 
-@njit(cache=True)
+@njit_norc
 def backlash_rate(u, v, vdot, c, xi, B):
     """Right-hand side of the hysteresis ODE.
 
@@ -130,7 +130,7 @@ def backlash_rate(u, v, vdot, c, xi, B):
     return xi * abs(vdot) * (c * v - u) + B * vdot  # P2 eq. 2
 
 
-@njit(cache=True)
+@njit_norc
 def backlash_ode_stiffness(v0, v1, xi):
     """Magnitude of the per-step linear factor of the finite-difference hysteresis ODE.
 
@@ -150,7 +150,7 @@ def backlash_ode_stiffness(v0, v1, xi):
     return xi * abs(v1 - v0)  # P2 eq. 2: |∂(du/dt)/∂u| · dt
 
 
-@njit(cache=True)
+@njit_norc
 def backlash_ode_step_ok(v0, v1, xi, limit=RK4_REAL_STABILITY_LIMIT):
     """Whether an explicit RK4 step of the hysteresis ODE is stable.
 
@@ -171,7 +171,7 @@ def backlash_ode_step_ok(v0, v1, xi, limit=RK4_REAL_STABILITY_LIMIT):
     return backlash_ode_stiffness(v0, v1, xi) < limit
 
 
-@njit(cache=True)
+@njit_norc
 def backlash_ode_step(u0, v0, v1, dt, c, xi, B):
     """One classical RK4 step of the hysteresis ODE with a backward-difference ``v̇``.
 

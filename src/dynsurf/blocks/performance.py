@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from dynsurf.blocks.plants_mimo import njit_norc
 
 __all__ = [
     "PPC_ABOVE",
@@ -53,7 +53,7 @@ PPC_ABOVE = 2
 PPC_INVALID = 3
 
 
-@njit(cache=True)
+@njit_norc
 def performance_function(t, rho0, rho_inf, l):
     """Performance function ``ς(t)`` and its time derivative.
 
@@ -79,7 +79,7 @@ def performance_function(t, rho0, rho_inf, l):
     return decay + rho_inf, -l * decay  # P2 eq. 4 and its derivative
 
 
-@njit(cache=True)
+@njit_norc
 def ppc_bounds(e0, delta):
     """Asymptotes ``(M, M̄)`` of the error transformation, from the sign of ``e(0)``.
 
@@ -103,7 +103,7 @@ def ppc_bounds(e0, delta):
     return -1.0, d  # P2 eq. 6: -ς < e < δς
 
 
-@njit(cache=True)
+@njit_norc
 def ppc_S(z, M_lo, M_hi):
     """Forward error transformation ``S(z)``, overflow-safe for any finite or infinite ``z``.
 
@@ -128,7 +128,7 @@ def ppc_S(z, M_lo, M_hi):
     return (M_hi * p + M_lo) / (p + 1.0)  # P2 eq. 7, multiplied through by e^{z}
 
 
-@njit(cache=True)
+@njit_norc
 def ppc_margins(e, rho, M_lo, M_hi):
     """Signed distances of ``e`` to the two prescribed bounds.
 
@@ -151,7 +151,7 @@ def ppc_margins(e, rho, M_lo, M_hi):
     return e - rho * M_lo, rho * M_hi - e  # P2 eqs. 5-6: ςM < e < ςM̄
 
 
-@njit(cache=True)
+@njit_norc
 def ppc_r(e, rho, M_lo, M_hi):
     """Gain ``r`` of the transformed-error dynamics.
 
@@ -175,7 +175,7 @@ def ppc_r(e, rho, M_lo, M_hi):
     return rho * (M_hi - M_lo) / (lower * upper)  # P2 eq. 12
 
 
-@njit(cache=True)
+@njit_norc
 def ppc_h(e, rho, rho_dot, yd_dot):
     """Term ``h`` of the transformed-error dynamics.
 
@@ -198,7 +198,7 @@ def ppc_h(e, rho, rho_dot, yd_dot):
     return yd_dot + rho_dot * e / rho  # P2 eq. 13
 
 
-@njit(cache=True)
+@njit_norc
 def ppc_transform(e, rho, M_lo, M_hi, out):
     """Inverse error transformation with a bound check.
 
@@ -245,8 +245,8 @@ def ppc_transform(e, rho, M_lo, M_hi, out):
         out[0] = math.inf
         out[1] = math.inf
         return PPC_ABOVE
-    # P2 eq. 9, with numerator and denominator multiplied by ς > 0
-    out[0] = math.log(lower) - math.log(upper)
+    # P2 eq. 9, with numerator and denominator multiplied by ς > 0 (one log of the quotient)
+    out[0] = math.log(lower / upper)
     out[1] = ppc_r(e, rho, M_lo, M_hi)
     return PPC_INSIDE
 

@@ -56,16 +56,19 @@ COUPLED_TERMS = 1
 
 
 def _make_njit_norc():  # noqa: ANN202
-    """``njit(cache=True)`` without NRT reference counting, if this numba offers it.
+    """``njit(cache=True)`` without NRT reference counting and force-inlined, if possible.
 
     Each array argument or view costs compiled code two atomic reference-count operations;
     in P2's closed loop they were half the run time.  The functions decorated with
     :data:`njit_norc` never allocate, and every array they touch is owned by the caller for
-    the whole call, so the counting is not needed.  ``_nrt`` is an internal numba option:
-    without it the decorator falls back to plain ``njit(cache=True)`` (slower, same results).
+    the whole call, so the counting is not needed.  ``forceinline`` lets LLVM inline them
+    into their callers: an array argument is seven machine words, so the calls of the law
+    (dozens of words each) cost more than the arithmetic they carried.  ``_nrt`` is an
+    internal numba option: without it (or ``forceinline``) the decorator falls back to plain
+    ``njit(cache=True)`` (slower, same results).
     """
     try:
-        deco = njit(cache=True, _nrt=False)
+        deco = njit(cache=True, forceinline=True, _nrt=False)
     except (KeyError, TypeError, ValueError):  # pragma: no cover - numba without the option
         return njit(cache=True)
     return deco

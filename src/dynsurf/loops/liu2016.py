@@ -46,6 +46,11 @@ costs two atomic reference-count operations, which were half the run time.
 :func:`step_end` evaluates the full derivative at the accepted point, which is exactly the
 first RK4 stage of the next step and the point :func:`signals` records: both reuse it when
 ``(t, x, use_held)`` match bit for bit, so a step costs four evaluations instead of six.
+The functions of ``t`` alone (references, performance function eq. 4) are kept per time
+(``I_W_TIME``): a step has two distinct evaluation times after its first stage.  Diagonal-
+lattice networks use :func:`dynsurf.blocks.rbf.rbf_basis_lattice_at` (three ``exp`` per
+network instead of one per node, same values up to rounding), other layouts eq. 10 node by
+node.  The blocks' hot functions are force-inlined into the family's (``njit_norc``).
 """
 
 from __future__ import annotations
@@ -86,7 +91,7 @@ from dynsurf.blocks.performance import (
     ppc_transform,
 )
 from dynsurf.blocks.plants_mimo import mimo_deriv, mimo_gd, njit_norc
-from dynsurf.blocks.rbf import rbf_basis
+from dynsurf.blocks.rbf import rbf_basis_at, rbf_basis_lattice_at, rbf_denominator
 from dynsurf.blocks.references import reference_eval
 from dynsurf.engine.layout import (
     BOUND_VIOLATION,
@@ -117,7 +122,7 @@ I_W_U = IP_HEADER + 15
 I_W_V = IP_HEADER + 16
 I_W_CACHE = IP_HEADER + 17  # [valid, t, use_held, x (nx), dx (nx)] of the last step_end
 I_W_DX = IP_HEADER + 18  # derivative scratch (nx) for evaluations outside rhs
-I_SPARE = IP_HEADER + 19
+I_W_TIME = IP_HEADER + 19  # [valid, t] of the per-time values (y_d, ς) in the PPC blocks
 I_SUB = IP_HEADER + 20  # per-subsystem table starts here
 
 #: ``w[0 : max(3, widest network input)]`` is scratch: the output of ``reference_eval`` and
@@ -152,7 +157,8 @@ NET_CENTRES = 2  # p offset, (nodes × dim) row-major
 NET_WIDTH = 3  # p index of the width
 NET_TSS = 4  # two_sigma_sq flag
 NET_INPUTS = 5  # ip offset of the input codes (state index, or nxp + J for u_J)
-NET_STRIDE = 6
+NET_LAT = 6  # p offset of the line-lattice constants (rbf.lattice_block), -1: node by node
+NET_STRIDE = 7
 
 # PPC work block
 PW_E, PW_RHO, PW_RHO_DOT, PW_Z1, PW_R, PW_H, PW_LOWER, PW_UPPER, PW_MARGIN = range(9)
@@ -204,28 +210,36 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     ode = ip[I_HYST_ODE] != 0
     xhat1_z = ip[I_XHAT1_Z] != 0
     tk = m[nsub * MS]
+    # the functions of t alone (references, eq. 4) are kept per time: RK4 stages 2 and 3 share
+    # t + dt/2, stage 4 and step_end share t + dt
+    tc = ip[I_W_TIME]
+    fresh = not (w[tc] != 0.0 and w[tc + 1] == t)
+    if fresh:
+        w[tc] = 0.0  # valid again only once every subsystem has written its values
+        w[tc + 1] = t
     for j in range(nsub):
         sb = I_SUB + j * SUB_STRIDE
         n = ip[sb + S_N]
         xo = ip[sb + S_XOFF]
         co = ip[sb + S_COFF]
-        ro = ip[sb + S_REFO]
-        reference_eval(ip[sb + S_REFK], t, p[ro : ro + ip[sb + S_REFL]], w)  # into w[0:3]
         yr = ip[sb + S_YREF]
-        w[yr] = w[0]
-        w[yr + 1] = w[1]
-        w[yr + 2] = w[2]
         pq = ip[sb + S_PPC]
-        rho, rho_dot = performance_function(t, p[pq], p[pq + 1], p[pq + 2])  # eq. 4
+        pw = ip[sb + S_PPCW]
+        if fresh:
+            ro = ip[sb + S_REFO]
+            reference_eval(ip[sb + S_REFK], t, p[ro : ro + ip[sb + S_REFL]], w[yr : yr + 3])
+            rho, rho_dot = performance_function(t, p[pq], p[pq + 1], p[pq + 2])  # eq. 4
+            w[pw + PW_RHO] = rho
+            w[pw + PW_RHO_DOT] = rho_dot
+        else:
+            rho = w[pw + PW_RHO]
+            rho_dot = w[pw + PW_RHO_DOT]
         m_lo = p[pq + 4]
         m_hi = p[pq + 5]
         e = x[xo] - w[yr]  # e_j = y_j − y_jd
         pst = ppc_transform(e, rho, m_lo, m_hi, w)  # eqs. 9, 12, into w[0:3]
         lower, upper = ppc_margins(e, rho, m_lo, m_hi)  # eqs. 5-6
-        pw = ip[sb + S_PPCW]
         w[pw + PW_E] = e
-        w[pw + PW_RHO] = rho
-        w[pw + PW_RHO_DOT] = rho_dot
         w[pw + PW_LOWER] = lower
         w[pw + PW_UPPER] = upper
         w[pw + PW_MARGIN] = min(lower, upper)
@@ -260,8 +274,12 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
                 w[q] = x[code] if code < nxp else w[wu + code - nxp]
             c0 = ip[ne + NET_CENTRES]
             o = th0 + ip[nno + i]
-            rbf_basis(w, p[c0 : c0 + nodes * dim].reshape((nodes, dim)), p[ip[ne + NET_WIDTH]],
-                      ip[ne + NET_TSS] != 0, w[o : o + nodes])
+            lat = ip[ne + NET_LAT]
+            denom = rbf_denominator(p[ip[ne + NET_WIDTH]], ip[ne + NET_TSS] != 0)
+            if lat >= 0:  # diagonal lattice: the same eq. 10 values with three exp (rbf module)
+                rbf_basis_lattice_at(w, 0, p, c0, nodes, dim, p, lat, denom, w, o)
+            else:
+                rbf_basis_at(w, 0, p, c0, nodes, dim, denom, w, o)
         ao = ip[sb + S_AUX]
         st = liu_law(n, x, xo, co, w, wg + xo, wd + xo, th0, ao, z1, r, h, ip, nno, p,
                      ip[sb + S_CP], variant, literal, sign19, sign39, init, xhat1_z, p[pq + 6],
@@ -286,6 +304,7 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
         w[wu + j] = u
         w[wv + j] = v
         liu_law_input(n, w, wg + xo, u, variant, dx, co)
+    w[tc] = 1.0
     return OK
 
 

@@ -18,6 +18,7 @@ from dynsurf.blocks.controller_liu2016 import (
     xc_size,
 )
 from dynsurf.blocks.performance import ppc_bounds
+from dynsurf.blocks.rbf import lattice_block
 from dynsurf.engine.layout import (
     BOUND_VIOLATION,
     FAMILY_LIU2016,
@@ -149,11 +150,14 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
             centres = net.centres()
             w_off, _ = pb.add([net.width])
             c_off, _ = pb.add(centres.ravel())
+            lat = lattice_block(centres, net.width, net.two_sigma_sq)
+            lat_off = -1 if lat is None else pb.add(lat)[0]
             nodes = centres.shape[0]
             w0 = np.broadcast_to(np.asarray(net.W0, dtype=float), (nodes,)).copy()
             codes = [plants_mimo.var_code(name, orders) for name in net.inputs]
             nets[net.step - 1] = {"nodes": nodes, "dim": len(net.inputs), "centres": c_off,
-                                  "width": w_off, "tss": int(net.two_sigma_sq), "codes": codes,
+                                  "width": w_off, "tss": int(net.two_sigma_sq), "lat": lat_off,
+                                  "codes": codes,
                                   "W0": w0, "inputs": list(net.inputs)}
         nodes = [0 if nt is None else nt["nodes"] for nt in nets]
         subs.append({"n": n, "xoff": xoff, "cp": (cp_off, cp_len), "ref": (ref.kind, r_off, r_len),
@@ -201,6 +205,7 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
     w_u, w_v = take(nsub), take(nsub)
     w_cache = take(3 + 2 * nx)
     w_dx = take(nx)
+    w_time = take(2)
     for sd in subs:
         sd["aux"] = take(aux_size(sd["n"]))
         sd["yref"] = take(3)
@@ -228,7 +233,8 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
             e0 = net_off - tail_base + i * fam.NET_STRIDE
             if nt is not None:
                 tail[e0 : e0 + fam.NET_STRIDE] = [nt["nodes"], nt["dim"], nt["centres"],
-                                                  nt["width"], nt["tss"], inputs_at[i]]
+                                                  nt["width"], nt["tss"], inputs_at[i],
+                                                  nt["lat"]]
         row = [0] * fam.SUB_STRIDE
         row[fam.S_N] = n
         row[fam.S_XOFF] = sd["xoff"]
@@ -259,7 +265,7 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
     head = [nsub, nxp, kind, p_off, p_len, PRINTED if c.variant == "printed" else CORRECTED,
             int(c.ppc), int(c.law == "literal"), 1 if c.sign_eq19 == "proof" else -1,
             1 if c.sign_eq39 == "proof" else -1, int(act.mode == "ode"),
-            int(c.xhat1_init == "z"), w_g, w_d, w_f, w_u, w_v, w_cache, w_dx, 0]
+            int(c.xhat1_init == "z"), w_g, w_d, w_f, w_u, w_v, w_cache, w_dx, w_time]
     assert len(head) == fam.I_SUB - IP_HEADER
     ip[IP_HEADER : fam.I_SUB] = head
     for j, row in enumerate(sub_rows):
