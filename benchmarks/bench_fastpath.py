@@ -382,20 +382,25 @@ def b2(n: int, repeats: int, workers: int | None) -> dict[str, Any]:
     base = b1_scenario()
     draws = {p: ("rel_uniform", -0.3, 0.3) for p in ("plant.m", "plant.c", "plant.k")}
     ds.monte_carlo(base, draws, n=4, seed=0, workers=workers)  # compile/load outside timing
-    walls, kernels = [], []
+    walls, kernels, cpus = [], [], []
     last = None
     for r in range(repeats):
         t0 = time.perf_counter()
+        c0 = time.process_time()
         last = ds.monte_carlo(base, draws, n=n, seed=r, workers=workers)
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         kernels.append(last.kernel_time_s)
     assert last is not None
     codes = [s.name for s in last.status]
-    return {"runs": n, "median_s": statistics.median(walls), "min_s": min(walls),
-            "repeats": repeats, "all_s": walls, "kernel_median_s": statistics.median(kernels),
-            "prep_median_s": statistics.median(w - k for w, k in zip(walls, kernels,
-                                                                      strict=True)),
-            "per_run_ms": statistics.median(walls) / n * 1e3, "workers": last.workers,
+    med = statistics.median(walls)
+    return {"runs": n, "median_s": med, "min_s": min(walls),
+            "repeats": repeats, "all_s": walls,
+            # sum over runs of each kernel call's wall time (threads overlap: exceeds wall)
+            "kernel_sum_median_s": statistics.median(kernels),
+            "kernel_per_run_ms": statistics.median(kernels) / n * 1e3,
+            "cpu_median_s": statistics.median(cpus),
+            "per_run_ms": med / n * 1e3, "workers": last.workers,
             "status_counts": {c: codes.count(c) for c in sorted(set(codes))},
             "IAE_range": [float(np.nanmin(last.metric("IAE"))),
                           float(np.nanmax(last.metric("IAE")))],
@@ -407,7 +412,11 @@ def b3(repeats: int) -> dict[str, Any]:
     if "liu2016/mimo3" not in ds.builtin_names():
         return {"pending": "no liu2016 scenario yet"}
     out: dict[str, Any] = {}
+    # the scenario's dt (2e-4: what the printed-law runs need, docs/reproduction.md) and
+    # dt = 1e-3, at which the corrected law's run is converged (same table)
     for label, ov in (("corrected (reaches 15 s)", {"controller.variant": "corrected"}),
+                      ("corrected, dt 1e-3", {"controller.variant": "corrected",
+                                              "simulation.dt": 1e-3}),
                       ("printed (stops early)", {})):
         sc = ds.scenario("liu2016/mimo3").with_(**ov)
         res = ds.simulate(sc, record=False, on_failure="ignore")
@@ -578,9 +587,10 @@ def report(res: dict[str, Any]) -> str:
                          f"x{v['x_slower_than_dynsurf']:.0f}")
     if "B2" in res:
         v = res["B2"]
-        lines.append(f"B2  {v['runs']} runs: median {fmt_s(v['median_s'])} (kernel "
-                     f"{fmt_s(v['kernel_median_s'])}, preparation {fmt_s(v['prep_median_s'])})"
-                     f", {v['per_run_ms']:.2f} ms/run, {v['status_counts']}")
+        lines.append(f"B2  {v['runs']} runs, {v['workers']} threads: median "
+                     f"{fmt_s(v['median_s'])} (CPU {fmt_s(v['cpu_median_s'])}, kernel "
+                     f"{v['kernel_per_run_ms']:.2f} ms/run), {v['per_run_ms']:.2f} ms/run, "
+                     f"{v['status_counts']}")
     if "B3" in res:
         for name, v in res["B3"].items():
             if name in ("loadavg_before_after", "when"):

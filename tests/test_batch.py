@@ -168,7 +168,8 @@ def test_scenarios_argument_and_tables():
     assert list(df.index) == [0, 1]
     assert {"IAE", "ISDV", "status", "status_code", "steps_done"} <= set(df.columns)
     assert np.array_equal(br.metric("IAE"), df["IAE"].to_numpy())
-    assert math.isfinite(br.wall_time_s) and br.kernel_time_s <= br.wall_time_s
+    # each thread's kernel calls follow one another inside the call's wall time
+    assert math.isfinite(br.wall_time_s) and 0 < br.kernel_time_s <= br.workers * br.wall_time_s
 
 
 def test_monte_carlo_draws_are_reproducible_and_in_range():
@@ -206,6 +207,13 @@ def test_bad_input_is_one_line_value_error():
     with pytest.raises(ValueError) as info:
         ds.simulate_batch(base, [{"actuator.v_max": -1.0}])
     assert "\n" not in str(info.value)
+    # a bad run after good ones (validated while earlier runs compute) still names itself,
+    # and the base scenario the runs are built from is left untouched
+    ok = [{"plant.m": 0.2 + 0.01 * i} for i in range(12)]
+    with pytest.raises(ds.ScenarioError, match=r"overrides\[12\]: field plant.m"):
+        ds.simulate_batch(base, [*ok, {"plant.m": -1.0}, {}], workers=2)
+    assert base.plant.m == _base(0.1).plant.m
+    assert ds.simulate_batch(base, ok[:2]).ok.all()
 
 
 def test_the_step_loop_allocates_nothing():

@@ -202,8 +202,9 @@ def _has_table(v: Any) -> bool:
 class _OverrideBuilder:
     """Builds ``with_overrides(base, overrides[i])`` for any ``i``, about three times faster.
 
-    The base scenario is dumped once and its plain mapping copied per run, instead of being
-    dumped, deep-copied and scanned for provenance tables per run; validation is the same
+    The base scenario is dumped once; a run copies only the sections its overrides touch
+    (validation does not modify its input), instead of dumping, deep-copying and scanning the
+    whole scenario for provenance tables per run; validation is the same
     (:meth:`Scenario.model_validate`, one-line :class:`ScenarioError` naming
     ``overrides[i]``).  An override whose value is a table (which may carry ``{value, tag,
     note}``) goes through :func:`~dynsurf.scenarios.loader.with_overrides` itself.
@@ -221,7 +222,11 @@ class _OverrideBuilder:
             return self.base
         if any(_has_table(v) for v in ov.values()):
             return with_overrides(self.base, ov, src=src)
-        d = _copy_plain(self.data)
+        d = dict(self.data)  # copy on write: only the sections an override touches
+        for path in ov:
+            top = re.split(r"[.\[]", path, maxsplit=1)[0]
+            if top in d and d[top] is self.data.get(top):
+                d[top] = _copy_plain(d[top])
         for path, value in ov.items():
             set_path(d, path, value)
         d["provenance"] = {}
