@@ -8,13 +8,20 @@ import csv
 import io
 import json
 import math
+import os
 
 import numpy as np
 import pytest
 
 from dynsurf import cli
 from dynsurf.studies import chen2016
-from dynsurf.studies.common import P1_COLUMNS, StudyOutput
+from dynsurf.studies.common import (
+    P1_COLUMNS,
+    StudyFailure,
+    StudyOutput,
+    can_fork,
+    run_studies,
+)
 
 SHORT = ["--set", "simulation.t_final=0.2", "--set", "simulation.dt=1e-3"]
 
@@ -229,3 +236,112 @@ def test_window_mean_abs_is_the_time_average():
     (math.inf, 1.0, "fails"), (math.inf, math.inf, "tie"), (math.nan, 1.0, "n/a")])
 def test_compare_less(a, b, want):
     assert chen2016.compare_less(a, b) == want
+
+
+# ----------------------------------------------------------------------------- concurrency
+def _pid_job(name):
+    def job(progress):
+        progress(f"{name} one")
+        progress(f"{name} two")
+        return StudyOutput(rows=[{"study": name}], text=f"{name} pid {os.getpid()}")
+    return job
+
+
+def _failing_job(progress):
+    progress("bad started")
+    raise RuntimeError("no such gain\nsecond line")
+
+
+def _dying_job(progress):
+    progress("dying")
+    os._exit(3)
+
+
+@pytest.mark.skipif(not can_fork(), reason="needs fork")
+def test_run_studies_runs_each_study_in_its_own_process_and_forwards_progress():
+    seen = []
+    out = run_studies({"a": _pid_job("a"), "b": _pid_job("b")}, seen.append)
+    assert list(out) == ["a", "b"]
+    pids = {int(o.text.split()[-1]) for o in out.values()}
+    assert len(pids) == 2 and os.getpid() not in pids
+    assert sorted(seen) == ["a one", "a two", "b one", "b two"]
+    assert seen.index("a one") < seen.index("a two")
+    assert out["b"].rows == [{"study": "b"}]
+
+
+@pytest.mark.skipif(not can_fork(), reason="needs fork")
+def test_run_studies_reports_a_failing_or_dying_study_by_name_and_keeps_the_others():
+    seen = []
+    out = run_studies({"bad": _failing_job, "good": _pid_job("good"), "dead": _dying_job},
+                      seen.append)
+    assert list(out) == ["bad", "good", "dead"]
+    assert isinstance(out["bad"], StudyFailure)
+    assert (out["bad"].name, out["bad"].message) == ("bad",
+                                                      "RuntimeError: no such gain second line")
+    assert all(o.elapsed_s >= 0 for o in out.values())
+    assert isinstance(out["good"], StudyOutput) and out["good"].text.startswith("good")
+    assert isinstance(out["dead"], StudyFailure) and out["dead"].name == "dead"
+    assert "exit code 3" in out["dead"].message
+    assert {"bad started", "dying", "good one"} <= set(seen)
+
+
+def test_run_studies_in_process_when_not_concurrent():
+    out = run_studies({"a": _pid_job("a"), "bad": _failing_job}, lambda m: None,
+                      concurrent=False)
+    assert out["a"].text == f"a pid {os.getpid()}"
+    assert out["bad"].message.startswith("RuntimeError: no such gain")
+
+
+@pytest.mark.skipif(not can_fork(), reason="needs fork")
+def test_reproduce_all_reports_a_failed_study_and_exits_1(monkeypatch, capsys, tmp_path):
+    from dynsurf.studies import liu2016
+
+    def fake_chen(out, progress=None, quick=False):
+        progress("chen2016 fake run")
+        return StudyOutput(rows=[{"study": "chen2016", "case": "c", "scheme": "S1",
+                                  "status": "ok"}], text="fake chen tables")
+
+    def broken_liu(out, progress=None, quick=False):
+        progress("liu2016 fake run")
+        raise ValueError("bad bound")
+
+    monkeypatch.setattr(chen2016, "reproduce", fake_chen)
+    monkeypatch.setattr(liu2016, "reproduce", broken_liu)
+    rc = cli.main(["reproduce", "all", "--out", str(tmp_path)])
+    cap = capsys.readouterr()
+    assert rc == 1
+    assert "dynsurf: study liu2016 failed: ValueError: bad bound" in cap.err
+    assert "fake chen tables" in cap.out and "Traceback" not in cap.err
+    n = chen2016.planned_runs() + liu2016.planned_runs()
+    assert f"[2/{n} runs" in cap.err and "[3/" not in cap.err  # one counter for both
+    with (tmp_path / "metrics.csv").open(encoding="utf-8") as fh:
+        assert [r["study"] for r in csv.DictReader(fh)] == ["chen2016"]
+
+
+def test_reproduce_all_quick_runs_both_studies(tmp_path):
+    """The real thing, shortened: both studies at once, tables in order, every figure."""
+    from dynsurf.studies import liu2016
+
+    so, se = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        rc = cli.main(["reproduce", "all", "--out", str(tmp_path), "--quick"])
+    out, err = so.getvalue(), se.getvalue()
+    assert rc == 0, err
+    assert out.index("P1 — Chen") < out.index("P2 (Liu") < out.index("wrote ")
+    n = chen2016.planned_runs() + liu2016.planned_runs()
+    assert f"[{n}/{n} runs" in err
+    with (tmp_path / "metrics.csv").open(encoding="utf-8") as fh:
+        studies = [r["study"] for r in csv.DictReader(fh)]
+    assert studies.count("chen2016") == chen2016.planned_runs()
+    assert studies.count("liu2016") == 3 * liu2016.planned_runs()
+    chen_figs = sorted(p.name for p in (tmp_path / "chen2016" / "figures").glob("*.png"))
+    assert chen_figs == sorted(
+        [f"fig{a:02d}_{c}_{k}.png" for c, nums in chen2016.FIGURES.items()
+         for a, k in zip(nums, ("tracking", "errors", "inputs"), strict=True)]
+        + ["table3_smd-case1_sweep.png", "table4_smd-case2_sweep.png"])
+    schemes = ("liu2016", "liu2016-corrected", "liu2016-noppc", "liu2016-corrected-noppc")
+    liu_figs = sorted(p.name for p in (tmp_path / "liu2016" / "figures").glob("*.png"))
+    assert liu_figs == sorted([f"{s}_{k}.png" for s in schemes
+                               for k in ("outputs", "errors", "inputs")]
+                              + ["liu2016_ppc_vs_noppc.png",
+                                 "liu2016-corrected_ppc_vs_noppc.png"])

@@ -25,7 +25,10 @@ import sys
 import time
 import tomllib
 from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
+
+if TYPE_CHECKING:  # pragma: no cover
+    from dynsurf.studies.common import Progress, StudyJob, StudyOutput
 
 #: Studies ``dynsurf reproduce`` knows, in the order ``all`` runs them.
 STUDIES = ("chen2016", "liu2016")
@@ -222,8 +225,14 @@ def _study_module(name: str) -> Any | None:
 
 
 def cmd_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
-    """Run one or every study; print the tables; write ``DIR/metrics.csv``."""
-    from dynsurf.studies.common import write_metrics_csv
+    """Run one or every study; print the tables; write ``DIR/metrics.csv``.
+
+    Several studies run at once, each in its own process (:func:`studies.common.run_studies`);
+    their progress shares one counter line on ``stderr``, and their tables are printed in
+    the order of :data:`STUDIES` once all have finished.  A study that fails is reported by
+    name on ``stderr``, the others' tables and rows are still written, and the exit code is 1.
+    """
+    from dynsurf.studies.common import StudyFailure, run_studies, write_metrics_csv
 
     quick = bool(args.quick) or os.environ.get(QUICK_ENV, "") not in ("", "0")
     names = list(STUDIES) if args.study == "all" else [args.study]
@@ -247,22 +256,26 @@ def cmd_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> i
     total = None
     if all(callable(t) for t in totals):
         total = sum(int(t(quick)) for t in totals)  # type: ignore[misc]
+    args.out.mkdir(parents=True, exist_ok=True)
+    if modules:  # every study draws figures: import matplotlib once, before studies fork
+        from dynsurf.study_plots import pyplot
+
+        pyplot()
+    jobs = {name: _reproduce_job(mod, args.out, quick) for name, mod in modules.items()}
     counter = Counter(total, stderr)
+    t0 = time.perf_counter()
+    outcomes = run_studies(jobs, counter)
+    counter.close()
+    if len(outcomes) > 1:
+        each = ", ".join(f"{n} {o.elapsed_s:.1f} s" for n, o in outcomes.items())
+        print(f"dynsurf: {each}; all {time.perf_counter() - t0:.1f} s", file=stderr)
     rows: list[dict[str, Any]] = []
     failed: list[str] = []
-    args.out.mkdir(parents=True, exist_ok=True)
-    for name, mod in modules.items():
-        kwargs: dict[str, Any] = {}
-        if quick and "quick" in inspect.signature(mod.reproduce).parameters:
-            kwargs["quick"] = True
-        try:
-            res = mod.reproduce(args.out, counter, **kwargs)
-        except Exception as err:  # noqa: BLE001 - report, keep the other studies' rows
-            counter.close()
-            print(f"dynsurf: study {name} failed: {type(err).__name__}: {err}", file=stderr)
+    for name, res in outcomes.items():
+        if isinstance(res, StudyFailure):
+            print(f"dynsurf: study {name} failed: {res.message}", file=stderr)
             failed.append(name)
             continue
-        counter.close()
         rows += list(res.rows)
         print(res.text, file=stdout)
         print(file=stdout)
@@ -272,6 +285,18 @@ def cmd_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> i
     if failed or (missing and args.study != "all") or not modules:
         return 1
     return 0
+
+
+def _reproduce_job(mod: Any, out: Path, quick: bool) -> StudyJob:
+    """``progress -> mod.reproduce(out, progress[, quick=True])``."""
+    kwargs: dict[str, Any] = {}
+    if quick and "quick" in inspect.signature(mod.reproduce).parameters:
+        kwargs["quick"] = True
+
+    def job(progress: Progress) -> StudyOutput:
+        return mod.reproduce(out, progress, **kwargs)
+
+    return job
 
 
 # ----------------------------------------------------------------------------- main

@@ -7,8 +7,14 @@ are the files' documented defaults (spec §2.3: no choice of them reproduces the
 
 Outputs under ``out/chen2016/``: ``tables.txt`` (what :attr:`StudyOutput.text` holds),
 ``claims.json`` (the claims of spec §2.1–2.2 checked numerically, and the findings of spec §2.3
-reproduced), ``figures/*.png`` and ``runs/*.csv|json`` (the time series of every run, thinned
-to at most :data:`MAX_STORED` samples; metrics are always those of the full-resolution run).
+reproduced), ``figures/*.png`` (drawn from each run's full-resolution series, decimated in
+its worker so that every time bin keeps its extremes: :data:`FIGURE_SIGNALS`) and
+``runs/*.csv|json`` (the time series of every run, thinned to at most :data:`MAX_STORED`
+samples; metrics are always those of the full-resolution run).
+
+When ``dynsurf reproduce all`` runs this study beside another, it runs in its own process
+(:func:`dynsurf.studies.common.run_studies`) with its own worker pool
+(:func:`default_workers`).
 
 Examples
 --------
@@ -24,7 +30,6 @@ import json
 import math
 import multiprocessing as mp
 import os
-import sys
 import time
 from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -35,11 +40,12 @@ from typing import Any
 import numpy as np
 
 from dynsurf import metrics as M
+from dynsurf import study_plots as sp
 from dynsurf.engine.simulate import simulate
 from dynsurf.results.result import Result
 from dynsurf.scenarios.loader import load
 from dynsurf.scenarios.schema import Scenario
-from dynsurf.studies.common import Progress, StudyOutput
+from dynsurf.studies.common import Progress, StudyOutput, can_fork
 
 STUDY = "chen2016"
 #: The cases, in the order of the paper.
@@ -57,6 +63,9 @@ FIGURES = {"smd-case1": (3, 4, 5), "smd-case2": (6, 7, 8), "fj-step": (10, 11, 1
            "fj-trapezoid": (13, 14, 15)}
 #: Samples kept per stored time series (the metrics use every step regardless).
 MAX_STORED = 2500
+#: Signals the figures draw; a run sends them back from its worker decimated (each time bin
+#: keeps its extremes, see :func:`dynsurf.study_plots.figure_series`), not the whole run.
+FIGURE_SIGNALS = ("y", "y_d", "e", "u", "v")
 #: Quick mode (tests only): every horizon cut to this many seconds, dt raised to QUICK_DT.
 QUICK_T_FINAL = 1.0
 QUICK_DT = 1e-3
@@ -93,7 +102,7 @@ class RunOutcome:
     status_message: str
     ok: bool
     quantities: dict[str, float]
-    series: Result
+    series: Result  # the figures' signals, decimated by study_plots.figure_series
     files: list[Path] = field(default_factory=list)
     wall: float = 0.0
 
@@ -238,6 +247,7 @@ def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None) -> 
     res = simulate(sc, on_failure="ignore")
     met = res.metrics()
     stored = thin(res)
+    series = sp.figure_series(res, FIGURE_SIGNALS)
     q = quantities(sc, res)
     files: list[Path] = []
     if runs_dir is not None:
@@ -254,7 +264,7 @@ def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None) -> 
     return RunOutcome(spec=spec, horizon=sc.simulation.t_final, dt=sc.simulation.dt,
                       metrics=met, status_name=res.status.name,
                       status_message=res.status.message, ok=res.ok,
-                      quantities=q, series=stored, files=files,
+                      quantities=q, series=series, files=files,
                       wall=time.perf_counter() - t0)
 
 
@@ -268,10 +278,6 @@ def _warm_up() -> None:
     simulate(sc, record=True, on_failure="ignore")
 
 
-def _can_fork() -> bool:
-    return sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
-
-
 def run_all(specs: list[RunSpec], quick: bool = False, runs_dir: Path | None = None,
             workers: int = 1, progress: Progress | None = None) -> list[RunOutcome]:
     """Execute runs, in worker processes when ``workers > 1`` (longest first)."""
@@ -283,7 +289,7 @@ def run_all(specs: list[RunSpec], quick: bool = False, runs_dir: Path | None = N
             tail = "" if o.ok else f" ({o.status_name})"
             progress(f"{STUDY} {o.spec.case} {o.spec.scheme} v_max={o.spec.v_max:g}{tail}")
 
-    if workers > 1 and len(specs) > 1 and _can_fork():
+    if workers > 1 and len(specs) > 1 and can_fork():
         _warm_up()
         cost = [run_scenario(s, quick).simulation.n_steps * case_scenario(s.case).plant.order
                 for s in specs]
@@ -724,46 +730,45 @@ def _fv(v: Any) -> str:
 # ----------------------------------------------------------------------------- figures
 def figures(outs: Outcomes, fig_dir: Path) -> list[Path]:
     """PNG figures in the style of P1 Figs. 3–15, plus IAE-versus-v_max plots (Tables 3–4)."""
-    from dynsurf import study_plots as sp
-
     files: list[Path] = []
-    for case in CASES:
-        sc = case_scenario(case)
-        runs = {}
-        for s in outs.schemes(case):
-            o = outs.get(case, s)
-            if o is not None:
-                label = s if case != "fj-trapezoid" else f"{s} (v_max {o.spec.v_max:g})"
-                runs[label] = o.series
-        if not runs:
-            continue
-        f_tr, f_er, f_in = FIGURES[case]
-        desc = sc.scenario.description
-        files.append(sp.save(sp.tracking_figure(runs, f"cf. P1 Fig. {f_tr}: {desc}"),
-                             fig_dir / f"fig{f_tr:02d}_{case}_tracking.png"))
-        files.append(sp.save(sp.errors_figure(runs, f"cf. P1 Fig. {f_er}: tracking errors, "
-                                                    f"{case}"),
-                             fig_dir / f"fig{f_er:02d}_{case}_errors.png"))
-        robot = sc.plant.type == "flexible_joint"
-        detail = next((k for k in runs if k.startswith("S1" if robot else "S2")), None)
-        clip = 4.0 * max(o.spec.v_max for o in outs.all if o.spec.case == case)
-        fig = sp.inputs_figure(runs, f"cf. P1 Fig. {f_in}: inputs, {case}", detail=detail,
-                               detail_first=robot, u_clip=clip)
-        files.append(sp.save(fig, fig_dir / f"fig{f_in:02d}_{case}_inputs.png"))
-        sweep = [float(v) for v in sc.study.get("v_max_sweep", [])]
-        if "sweep_table" in sc.study and len(sweep) > 1:
-            ours = {s: [_q(outs.get(case, s, v), "IAE") for v in sweep]
-                    for s in outs.schemes(case)}
-            paper = sc.paper.get("sweep_IAE_corrected", {}) | {
-                k: v for k, v in sc.paper.get("sweep_IAE", {}).items()
-                if k not in sc.paper.get("sweep_IAE_corrected", {})}
-            num = sc.study["sweep_table"]
-            files.append(sp.save(sp.sweep_figure(sweep, ours, paper,
-                                                 f"cf. P1 Table {num}: IAE vs v_max, {case}"
-                                                 + (" (paper's S2 typo corrected)"
-                                                    if "sweep_IAE_corrected" in sc.paper
-                                                    else "")),
-                                 fig_dir / f"table{num}_{case}_sweep.png"))
+    with sp.recycling():
+        for case in CASES:
+            sc = case_scenario(case)
+            runs = {}
+            for s in outs.schemes(case):
+                o = outs.get(case, s)
+                if o is not None:
+                    label = s if case != "fj-trapezoid" else f"{s} (v_max {o.spec.v_max:g})"
+                    runs[label] = o.series
+            if not runs:
+                continue
+            f_tr, f_er, f_in = FIGURES[case]
+            desc = sc.scenario.description
+            files.append(sp.save(sp.tracking_figure(runs, f"cf. P1 Fig. {f_tr}: {desc}"),
+                                 fig_dir / f"fig{f_tr:02d}_{case}_tracking.png"))
+            files.append(sp.save(sp.errors_figure(runs, f"cf. P1 Fig. {f_er}: tracking errors, "
+                                                        f"{case}"),
+                                 fig_dir / f"fig{f_er:02d}_{case}_errors.png"))
+            robot = sc.plant.type == "flexible_joint"
+            detail = next((k for k in runs if k.startswith("S1" if robot else "S2")), None)
+            clip = 4.0 * max(o.spec.v_max for o in outs.all if o.spec.case == case)
+            fig = sp.inputs_figure(runs, f"cf. P1 Fig. {f_in}: inputs, {case}", detail=detail,
+                                   detail_first=robot, u_clip=clip)
+            files.append(sp.save(fig, fig_dir / f"fig{f_in:02d}_{case}_inputs.png"))
+            sweep = [float(v) for v in sc.study.get("v_max_sweep", [])]
+            if "sweep_table" in sc.study and len(sweep) > 1:
+                ours = {s: [_q(outs.get(case, s, v), "IAE") for v in sweep]
+                        for s in outs.schemes(case)}
+                paper = sc.paper.get("sweep_IAE_corrected", {}) | {
+                    k: v for k, v in sc.paper.get("sweep_IAE", {}).items()
+                    if k not in sc.paper.get("sweep_IAE_corrected", {})}
+                num = sc.study["sweep_table"]
+                files.append(sp.save(sp.sweep_figure(sweep, ours, paper,
+                                                     f"cf. P1 Table {num}: IAE vs v_max, {case}"
+                                                     + (" (paper's S2 typo corrected)"
+                                                        if "sweep_IAE_corrected" in sc.paper
+                                                        else "")),
+                                     fig_dir / f"table{num}_{case}_sweep.png"))
     return files
 
 

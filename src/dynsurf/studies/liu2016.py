@@ -185,13 +185,8 @@ def save_run(scheme: str, res: Result, runs_dir: Path) -> list[Path]:
 
 
 # ----------------------------------------------------------------------------- figures
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    return plt
+#: Resolution of the PNG figures.
+FIGURE_DPI = 100
 
 
 def _title(scheme: str, res: Result) -> str:
@@ -200,75 +195,72 @@ def _title(scheme: str, res: Result) -> str:
 
 
 def figures(runs: dict[str, Result], fig_dir: Path) -> list[Path]:
-    """PNG figures in the style of P2 Figs. 2–11 for every run, plus PPC on/off comparisons."""
-    plt = _pyplot()
-    fig_dir.mkdir(parents=True, exist_ok=True)
+    """PNG figures in the style of P2 Figs. 2–11 for every run, plus PPC on/off comparisons.
+
+    Every line is drawn decimated by :func:`dynsurf.study_plots.plot_line` (each time bin
+    keeps its extremes), from the full-resolution runs.
+    """
+    from dynsurf import study_plots as sp
+
+    line = sp.plot_line
     files: list[Path] = []
 
-    def save(fig: Any, name: str) -> None:
-        fig.tight_layout()
-        path = fig_dir / name
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        files.append(path)
+    def panels(m: int) -> tuple[Any, list[Any]]:
+        return sp.subplots(m, (7.0, 2.1 * m + 0.6))
 
-    for scheme, res in runs.items():
-        m = _n_subsystems(res)
-        fig, axes = plt.subplots(m, 1, figsize=(7, 2.1 * m + 0.6), sharex=True, squeeze=False)
-        for j, ax in enumerate(axes[:, 0], start=1):
-            ax.plot(res.t, res[f"y{j}"], lw=1.1, label=f"y{j}")
-            ax.plot(res.t, res[f"y_d{j}"], "--", lw=1.0, label=f"y{j}d")
-            ax.set_ylabel(f"subsystem {j}")
+    def save(fig: Any, axes: Any, title: str, name: str) -> None:
+        for ax in axes:
             ax.legend(loc="best", fontsize=7)
             ax.grid(True, alpha=0.3)
-        axes[-1, 0].set_xlabel("t [s]")
-        fig.suptitle(f"cf. P2 Figs. 2-4, outputs and references: {_title(scheme, res)}",
-                     fontsize=8)
-        save(fig, f"{scheme}_outputs.png")
+        axes[-1].set_xlabel("t [s]")
+        sp.finish(fig, title, fontsize=8)
+        files.append(sp.save(fig, fig_dir / name, dpi=FIGURE_DPI))
 
-        fig, axes = plt.subplots(m, 1, figsize=(7, 2.1 * m + 0.6), sharex=True, squeeze=False)
-        for j, ax in enumerate(axes[:, 0], start=1):
-            ax.plot(res.t, res[f"e{j}"], lw=1.1, label=f"e{j}")
-            ax.plot(res.t, res[f"upper{j}"], "r--", lw=0.9, label="upper bound")
-            ax.plot(res.t, res[f"lower{j}"], "k--", lw=0.9, label="lower bound")
-            ax.set_ylabel(f"e{j}")
-            ax.legend(loc="best", fontsize=7)
-            ax.grid(True, alpha=0.3)
-        axes[-1, 0].set_xlabel("t [s]")
-        figs = "5-7" if "noppc" not in scheme else "9-11"
-        fig.suptitle(f"cf. P2 Figs. {figs}, errors and prescribed bounds: "
-                     f"{_title(scheme, res)}", fontsize=8)
-        save(fig, f"{scheme}_errors.png")
+    with sp.recycling():
+        for scheme, res in runs.items():
+            m = _n_subsystems(res)
+            t = res.t
+            fig, axes = panels(m)
+            for j, ax in enumerate(axes, start=1):
+                line(ax, t, res[f"y{j}"], lw=1.1, label=f"y{j}")
+                line(ax, t, res[f"y_d{j}"], "--", lw=1.0, label=f"y{j}d")
+                ax.set_ylabel(f"subsystem {j}")
+            save(fig, axes, f"cf. P2 Figs. 2-4, outputs and references: {_title(scheme, res)}",
+                 f"{scheme}_outputs.png")
 
-        fig, axes = plt.subplots(m, 1, figsize=(7, 2.1 * m + 0.6), sharex=True, squeeze=False)
-        for j, ax in enumerate(axes[:, 0], start=1):
-            ax.plot(res.t, res[f"v{j}"], lw=1.0, label=f"v{j} (controller output)")
-            ax.plot(res.t, res[f"u{j}"], lw=0.8, alpha=0.8, label=f"u{j} (hysteresis output)")
-            ax.set_ylabel(f"subsystem {j}")
-            ax.legend(loc="best", fontsize=7)
-            ax.grid(True, alpha=0.3)
-        axes[-1, 0].set_xlabel("t [s]")
-        fig.suptitle(f"cf. P2 Fig. 8, control inputs: {_title(scheme, res)}", fontsize=8)
-        save(fig, f"{scheme}_inputs.png")
+            fig, axes = panels(m)
+            for j, ax in enumerate(axes, start=1):
+                line(ax, t, res[f"e{j}"], lw=1.1, label=f"e{j}")
+                line(ax, t, res[f"upper{j}"], "r--", lw=0.9, label="upper bound")
+                line(ax, t, res[f"lower{j}"], "k--", lw=0.9, label="lower bound")
+                ax.set_ylabel(f"e{j}")
+            figs = "5-7" if "noppc" not in scheme else "9-11"
+            save(fig, axes, f"cf. P2 Figs. {figs}, errors and prescribed bounds: "
+                            f"{_title(scheme, res)}", f"{scheme}_errors.png")
 
-    for base in ("liu2016", "liu2016-corrected"):
-        on, off = runs.get(base), runs.get(f"{base}-noppc")
-        if on is None or off is None:
-            continue
-        m = _n_subsystems(on)
-        fig, axes = plt.subplots(m, 1, figsize=(7, 2.1 * m + 0.6), sharex=True, squeeze=False)
-        for j, ax in enumerate(axes[:, 0], start=1):
-            ax.plot(on.t, on[f"e{j}"], lw=1.1, label=f"e{j} with PPC")
-            ax.plot(off.t, off[f"e{j}"], lw=1.0, label=f"e{j} without PPC")
+            fig, axes = panels(m)
+            for j, ax in enumerate(axes, start=1):
+                line(ax, t, res[f"v{j}"], lw=1.0, label=f"v{j} (controller output)")
+                line(ax, t, res[f"u{j}"], lw=0.8, alpha=0.8, label=f"u{j} (hysteresis output)")
+                ax.set_ylabel(f"subsystem {j}")
+            save(fig, axes, f"cf. P2 Fig. 8, control inputs: {_title(scheme, res)}",
+                 f"{scheme}_inputs.png")
+
+        for base in ("liu2016", "liu2016-corrected"):
+            on, off = runs.get(base), runs.get(f"{base}-noppc")
+            if on is None or off is None:
+                continue
+            m = _n_subsystems(on)
+            fig, axes = panels(m)
             longer = off if off.t[-1] >= on.t[-1] else on
-            ax.plot(longer.t, longer[f"upper{j}"], "r--", lw=0.8, label="bounds")
-            ax.plot(longer.t, longer[f"lower{j}"], "r--", lw=0.8)
-            ax.set_ylabel(f"e{j}")
-            ax.legend(loc="best", fontsize=7)
-            ax.grid(True, alpha=0.3)
-        axes[-1, 0].set_xlabel("t [s]")
-        fig.suptitle(f"cf. P2 Figs. 9-11, errors with and without PPC: {base}", fontsize=8)
-        save(fig, f"{base}_ppc_vs_noppc.png")
+            for j, ax in enumerate(axes, start=1):
+                line(ax, on.t, on[f"e{j}"], lw=1.1, label=f"e{j} with PPC")
+                line(ax, off.t, off[f"e{j}"], lw=1.0, label=f"e{j} without PPC")
+                line(ax, longer.t, longer[f"upper{j}"], "r--", lw=0.8, label="bounds")
+                line(ax, longer.t, longer[f"lower{j}"], "r--", lw=0.8)
+                ax.set_ylabel(f"e{j}")
+            save(fig, axes, f"cf. P2 Figs. 9-11, errors with and without PPC: {base}",
+                 f"{base}_ppc_vs_noppc.png")
     return files
 
 
