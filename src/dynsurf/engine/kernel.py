@@ -80,8 +80,127 @@ def _borrowed_ol(a):  # no annotations: numba compares them with the implementat
     return None
 
 
+def view(a: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """``a[lo:hi]`` of a 1-D contiguous array, borrowed; an ordinary slice in Python.
+
+    Compiled, the view is built directly (data pointer ``+ lo``, size ``hi − lo``, no meminfo
+    like :func:`borrowed`), without numba's normalisation of the two bounds (wraparound of
+    negative values, clamping to ``[0, a.size]``), which the family functions would otherwise
+    pay for each of the ~15 views of every law evaluation.  The caller guarantees
+    ``0 ≤ lo ≤ hi ≤ a.size`` (the family functions take the bounds from the packed layout,
+    which the packer sizes), and the view must not outlive ``a``.
+    """
+    return a[lo:hi]
+
+
+@intrinsic
+def _view(typingctx: Any, arr: types.Type, lo: types.Type, hi: types.Type) -> Any:
+    """The view ``arr[lo:hi]`` of a 1-D C-contiguous array (see :func:`view`)."""
+    if not (isinstance(arr, types.Array) and arr.ndim == 1 and arr.layout == "C"
+            and isinstance(lo, types.Integer) and isinstance(hi, types.Integer)):
+        return None
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        src = context.make_array(sig.args[0])(context, builder, args[0])
+        start = context.cast(builder, args[1], sig.args[1], types.intp)
+        stop = context.cast(builder, args[2], sig.args[2], types.intp)
+        size = builder.sub(stop, start)
+        out = context.make_array(sig.return_type)(context, builder)
+        context.populate_array(out, data=builder.gep(src.data, [start]),
+                               shape=cgutils.pack_array(builder, [size]),
+                               strides=src.strides, itemsize=src.itemsize, meminfo=None)
+        return out._getvalue()
+
+    return arr(arr, lo, hi), codegen
+
+
+@overload(view, inline="always", jit_options={"_nrt": True})
+def _view_ol(a, lo, hi):  # no annotations: numba compares them with the implementation's
+    if isinstance(a, types.Array) and a.ndim == 1 and a.layout == "C":
+        return lambda a, lo, hi: _view(a, lo, hi)
+    return None
+
+
+def small_index(i: int) -> int:
+    """A packed size or offset, declared to lie in ``[0, 2**31)``; ``i`` itself in Python.
+
+    numba cannot know that an integer read from ``ip`` at run time is non-negative, so every
+    array access indexed by it (or by a sum of such values) carries a negative-index
+    wraparound, and every slice bounded by it a normalisation of both bounds.  Compiled, this
+    returns ``i & (2**31 - 1)`` (one ``and``; no effect on the packer's sizes and offsets,
+    which are far smaller), from which LLVM knows the sign bit of everything derived from it
+    by additions and small multiples and drops those checks.  The family functions apply it
+    once per evaluation, where they read their layout from ``ip``.
+    """
+    return i
+
+
+@intrinsic
+def _small_index(typingctx: Any, i: types.Type) -> Any:
+    """``i & (2**31 - 1)`` for a 64-bit integer ``i`` (see :func:`small_index`)."""
+    if not isinstance(i, types.Integer) or i.bitwidth != 64:
+        return None
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        return builder.and_(args[0], args[0].type(2**31 - 1))
+
+    return i(i), codegen
+
+
+@overload(small_index, inline="always")
+def _small_index_ol(i):  # no annotations: numba compares them with the implementation's
+    if isinstance(i, types.Integer) and i.bitwidth == 64:
+        return lambda i: _small_index(i)
+    return None
+
+
+def runtime_flag(b: bool) -> bool:
+    """``b`` as a run-time boolean for numba's typing; ``b`` itself in Python.
+
+    numba compiles a separate copy of a function for every *literal* argument it is called
+    with (``f(x, False)`` and ``f(x, True)`` are two compilations of ``f`` and of everything
+    it calls), which doubled or tripled the compile time of the family functions.  Passing
+    ``runtime_flag(False)`` types the argument as a plain ``bool``: one compilation, while
+    LLVM still folds the constant once the call is inlined, so the machine code is the same.
+    """
+    return b
+
+
+@intrinsic
+def _runtime_flag(typingctx: Any, b: types.Type) -> Any:
+    if not isinstance(types.unliteral(b), types.Boolean):
+        return None
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        return context.cast(builder, args[0], sig.args[0], types.boolean)
+
+    return types.boolean(b), codegen
+
+
+@overload(runtime_flag, inline="always")
+def _runtime_flag_ol(b):  # no annotations: numba compares them with the implementation's
+    if isinstance(types.unliteral(b), types.Boolean):
+        return lambda b: _runtime_flag(b)
+    return None
+
+
+@njit(cache=True, forceinline=True, _nrt=False)
+def _within(a: np.ndarray, bound: float) -> bool:
+    """Whether every entry of ``a`` is within ``±bound`` (``False`` for a NaN).
+
+    One pass without early exit (one branch per array, not per entry): the scan for the
+    offending entry is done only when this fails.
+    """
+    ok = True
+    for i in range(a.size):
+        ok &= abs(a[i]) <= bound  # also catches NaN
+    return ok
+
+
 @njit(cache=True, forceinline=True, _nrt=False)
 def _check_state(x: np.ndarray, bound: float, info: np.ndarray, t: float) -> int:
+    if _within(x, bound):
+        return OK
     for i in range(x.size):
         xi = x[i]
         if not (abs(xi) <= bound):  # also catches NaN
@@ -95,6 +214,8 @@ def _check_state(x: np.ndarray, bound: float, info: np.ndarray, t: float) -> int
 
 @njit(cache=True, forceinline=True, _nrt=False)
 def _check_signals(sig: np.ndarray, bound: float, info: np.ndarray, t: float) -> int:
+    if _within(sig, bound):
+        return OK
     for i in range(sig.size):
         si = sig[i]
         if not (abs(si) <= bound):
@@ -117,7 +238,7 @@ def _sample_src(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.nd
     st = fam_control(t, x, m, p, ip, w, info)
     if st != OK:
         return st
-    st = fam_rhs(t, x, m, p, ip, k1, w, False, info)
+    st = fam_rhs(t, x, m, p, ip, k1, w, runtime_flag(False), info)
     for j in range(ip[IP_CTRL_LO], ip[IP_CTRL_HI]):
         x[j] += ts * k1[j]
     return st
@@ -174,11 +295,12 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
     w = borrowed(own_w)
     sig = borrowed(own_s[0])
     sig_prev = borrowed(own_s[1])
-    k1 = borrowed(own_k[0])
-    k2 = borrowed(own_k[1])
-    k3 = borrowed(own_k[2])
-    k4 = borrowed(own_k[3])
-    xt = borrowed(own_k[4])
+    kk = borrowed(own_k)
+    k1 = kk[0]
+    k2 = kk[1]
+    k3 = kk[2]
+    k4 = kk[3]
+    xt = kk[4]
     p = borrowed(p)
     ip = borrowed(ip)
     acc = borrowed(acc)
@@ -198,12 +320,14 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
         info[0] = st
         if math.isnan(info[1]):
             info[1] = t0
-        x_end[:] = x
+        for j in range(nx):
+            x_end[j] = x[j]
         return 0
     for j in range(metric_idx.size):
         acc_start(acc[j], sig[metric_idx[j]])
     if record:
-        sig_rec[0, :] = sig
+        for j in range(nsig):
+            sig_rec[0, j] = sig[j]
     n_rec = 1
     done = 0
     for k in range(n_steps):
@@ -212,17 +336,23 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
             st = _sample(t, x, m, p, ip, w, k1, ts, info)
             if st != OK:
                 break
-        # classical RK4 (engine's only fixed-step scheme)
-        st = fam_rhs(t, x, m, p, ip, k1, w, sampled, info)
-        for j in range(nx):
-            xt[j] = x[j] + 0.5 * dt * k1[j]
-        st = max(st, fam_rhs(t + 0.5 * dt, xt, m, p, ip, k2, w, sampled, info))
-        for j in range(nx):
-            xt[j] = x[j] + 0.5 * dt * k2[j]
-        st = max(st, fam_rhs(t + 0.5 * dt, xt, m, p, ip, k3, w, sampled, info))
-        for j in range(nx):
-            xt[j] = x[j] + dt * k3[j]
-        st = max(st, fam_rhs(t + dt, xt, m, p, ip, k4, w, sampled, info))
+        # classical RK4 (engine's only fixed-step scheme).  One call site of the family's
+        # rhs serves the four stages: the family code is inlined once instead of four times,
+        # which keeps the kernel (and its compile time) small.  Stage s evaluates at
+        # t + c_s·dt and x + c_s·dt·k_{s-1}, with c = (0, 1/2, 1/2, 1).
+        for s in range(4):
+            if s == 0:
+                for j in range(nx):
+                    xt[j] = x[j]
+                ts_ = t
+            else:
+                h = dt if s == 3 else 0.5 * dt
+                kp = kk[s - 1]
+                for j in range(nx):
+                    xt[j] = x[j] + h * kp[j]
+                ts_ = t + h
+            r = fam_rhs(ts_, xt, m, p, ip, kk[s], w, sampled, info)
+            st = r if s == 0 else max(st, r)
         if st != OK:
             break
         t_new = t0 + (k + 1) * dt
@@ -254,7 +384,8 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
     info[0] = st
     if st != OK and math.isnan(info[1]):
         info[1] = t0 + (done + 1) * dt
-    x_end[:] = x
+    for j in range(nx):  # element-wise: no broadcasting code (and its error messages) to compile
+        x_end[j] = x[j]
     return done
 
 

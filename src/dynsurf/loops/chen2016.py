@@ -22,6 +22,7 @@ from dynsurf.blocks.actuators import actuator_eval
 from dynsurf.blocks.controller_chen2016 import isdsc_law
 from dynsurf.blocks.plants import plant_canonical, plant_deriv
 from dynsurf.blocks.references import reference_eval
+from dynsurf.engine.kernel import runtime_flag, small_index, view
 from dynsurf.engine.layout import IP_HEADER, OK
 
 # family ip offsets
@@ -55,7 +56,9 @@ CACHE_SIZE = 5  # plus nx
 # Speed (docs/performance.md): the functions below run several times per step.  They are
 # inlined by LLVM into the engine's dispatch functions (forceinline) and compiled without
 # reference counting (_nrt=False: they allocate nothing and return no array), because numba
-# would otherwise count references for every array argument and view at every call.
+# would otherwise count references for every array argument and view at every call.  Each
+# reads its layout from ``ip`` once (_layout), as small_index values, and builds the views it
+# passes to the blocks with kernel.view: no negative-index wraparound, no slice clamping.
 
 
 def work_size(n: int, q: int, nx: int, nxp: int) -> int:
@@ -64,23 +67,28 @@ def work_size(n: int, q: int, nx: int, nxp: int) -> int:
 
 
 @njit(cache=True, forceinline=True, _nrt=False)
-def _scratch_off(ip: np.ndarray) -> int:
-    """Offset of the scratch block (controller-state derivatives) in the work array."""
-    return 4 * ip[I_N] + 6 + ip[I_Q]
+def _layout(ip: np.ndarray) -> tuple[int, int, int, int, int, int]:
+    """``(n, nxp, q, nxc, o_sc, o_c)`` of a packed loop, read from ``ip`` once per call.
+
+    Order, plant-state size, number of weights, controller-state size (``nx = nxp + nxc``),
+    and the offsets of the scratch block (controller-state derivatives) and of the caches in
+    the work array.  The values are :func:`~dynsurf.engine.kernel.small_index`, so that the
+    accesses derived from them need no negative-index wraparound.
+    """
+    n = small_index(ip[I_N])
+    nxp = small_index(ip[I_NXP])
+    q = small_index(ip[I_Q])
+    nxc = n + q + 1  # xc_size(n, q)
+    o_sc = 4 * n + 6 + q
+    return n, nxp, q, nxc, o_sc, o_sc + nxc
 
 
 @njit(cache=True, forceinline=True, _nrt=False)
-def _cache_off(x: np.ndarray, ip: np.ndarray) -> int:
-    """Offset of the evaluation caches in the work array."""
-    return 4 * ip[I_N] + 6 + ip[I_Q] + x.size - ip[I_NXP]
-
-
-@njit(cache=True, forceinline=True, _nrt=False)
-def _law_cached(t: float, x: np.ndarray, w: np.ndarray, oc: int) -> bool:
+def _law_cached(t: float, x: np.ndarray, w: np.ndarray, nx: int, oc: int) -> bool:
     """Whether the cached evaluation of the law is at exactly ``(t, x)``."""
     hit = w[oc + C_EV_OK] == 1.0 and w[oc + C_EV_T] == t
     j = 0
-    while hit and j < x.size:
+    while hit and j < nx:
         hit = w[oc + C_EV_X + j] == x[j]
         j += 1
     return hit
@@ -88,29 +96,34 @@ def _law_cached(t: float, x: np.ndarray, w: np.ndarray, oc: int) -> bool:
 
 @njit(cache=True, forceinline=True, _nrt=False)
 def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
-              w: np.ndarray, dxc: np.ndarray, use_held: bool, init: bool) -> float:
-    """Compute the control at ``(t, x)``; fill the work array; return the applied ``v``."""
-    n = ip[I_N]
-    nxp = ip[I_NXP]
-    q = ip[I_Q]
-    pp = p[ip[I_PLANT_OFF] : ip[I_PLANT_OFF] + ip[I_PLANT_LEN]]
-    z = w[0:n]
-    yref = w[n : n + 3]
-    aux = w[n + 3 : n + 3 + 3 * n + 1]
-    phi = w[4 * n + 4 : 4 * n + 4 + q]
-    plant_canonical(ip[I_PLANT_KIND], x[0:nxp], pp, z)
-    oc = _cache_off(x, ip)
+              w: np.ndarray, lay: tuple[int, int, int, int, int, int], dxc: np.ndarray,
+              use_held: bool, init: bool) -> float:
+    """Compute the control at ``(t, x)``; fill the work array; return the applied ``v``.
+
+    ``lay`` is :func:`_layout` of ``ip``.
+    """
+    n, nxp, q, nxc, o_sc, oc = lay
+    p_off = small_index(ip[I_PLANT_OFF])
+    r_off = small_index(ip[I_REF_OFF])
+    c_off = small_index(ip[I_CP_OFF])
+    z = view(w, 0, n)
+    yref = view(w, n, n + 3)
+    aux = view(w, n + 3, 4 * n + 4)
+    phi = view(w, 4 * n + 4, 4 * n + 4 + q)
+    plant_canonical(ip[I_PLANT_KIND], view(x, 0, nxp),
+                    view(p, p_off, p_off + small_index(ip[I_PLANT_LEN])), z)
     if not (w[oc + C_REF_OK] == 1.0 and w[oc + C_REF_T] == t):
-        reference_eval(ip[I_REF_KIND], t, p[ip[I_REF_OFF] : ip[I_REF_OFF] + ip[I_REF_LEN]],
-                       yref)
+        rp = view(p, r_off, r_off + small_index(ip[I_REF_LEN]))
+        reference_eval(ip[I_REF_KIND], t, rp, yref)
         w[oc + C_REF_OK] = 1.0
         w[oc + C_REF_T] = t
-    u = isdsc_law(n, z, yref, x[nxp:], p[ip[I_CP_OFF] : ip[I_CP_OFF] + ip[I_CP_LEN]],
-                  ip[I_CODES : I_CODES + q], ip[I_USE_NN] != 0, ip[I_ROBUST] != 0, init,
-                  dxc, aux, phi)
+    cp = view(p, c_off, c_off + small_index(ip[I_CP_LEN]))
+    codes = view(ip, I_CODES, I_CODES + q)
+    u = isdsc_law(n, z, yref, view(x, nxp, nxp + nxc), cp, codes, ip[I_USE_NN] != 0,
+                  ip[I_ROBUST] != 0, init, dxc, aux, phi)
     if use_held:
         u = m[0]
-    v = actuator_eval(ip[I_ACT_KIND], u, p[ip[I_ACT_OFF]])
+    v = actuator_eval(ip[I_ACT_KIND], u, p[small_index(ip[I_ACT_OFF])])
     w[4 * n + 4 + q] = u
     w[4 * n + 5 + q] = v
     return v
@@ -120,12 +133,13 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
 def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
          w: np.ndarray, info: np.ndarray) -> int:
     """Set ``β_i(0) = z̄_i(0)`` (P1 §Step 1–n) and the held control; empty the caches."""
-    oc = _cache_off(x, ip)
+    lay = _layout(ip)
+    n, nxp, q, nxc, o, oc = lay
     w[oc + C_REF_OK] = 0.0
     w[oc + C_EV_OK] = 0.0
-    o = _scratch_off(ip)
-    _evaluate(t, x, m, p, ip, w, w[o : o + x.size - ip[I_NXP]], False, True)
-    m[0] = w[4 * ip[I_N] + 4 + ip[I_Q]]
+    _evaluate(t, x, m, p, ip, w, lay, view(w, o, o + nxc), runtime_flag(False),
+              runtime_flag(True))
+    m[0] = w[4 * n + 4 + q]
     return OK
 
 
@@ -133,19 +147,21 @@ def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
 def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
         dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Closed-loop derivative ``dx = F(t, x)`` (the law is reused if cached at ``(t, x)``)."""
-    nxp = ip[I_NXP]
-    oc = _cache_off(x, ip)
-    if not use_held and _law_cached(t, x, w, oc):
+    lay = _layout(ip)
+    n, nxp, q, nxc, o, oc = lay
+    if not use_held and _law_cached(t, x, w, nxp + nxc, oc):
         v = w[oc + C_EV_V]
-        o = _scratch_off(ip)
-        for j in range(x.size - nxp):
+        for j in range(nxc):
             dx[nxp + j] = w[o + j]
     else:
-        v = _evaluate(t, x, m, p, ip, w, dx[nxp:], use_held, False)
+        v = _evaluate(t, x, m, p, ip, w, lay, view(dx, nxp, nxp + nxc), use_held,
+                      runtime_flag(False))
         if use_held:
-            dx[nxp:] = 0.0
-    pp = p[ip[I_PLANT_OFF] : ip[I_PLANT_OFF] + ip[I_PLANT_LEN]]
-    plant_deriv(ip[I_PLANT_KIND], t, x[0:nxp], v, pp, dx[0:nxp])
+            for j in range(nxp, nxp + nxc):
+                dx[j] = 0.0
+    p_off = small_index(ip[I_PLANT_OFF])
+    plant_deriv(ip[I_PLANT_KIND], t, view(x, 0, nxp), v,
+                view(p, p_off, p_off + small_index(ip[I_PLANT_LEN])), view(dx, 0, nxp))
     return OK
 
 
@@ -153,10 +169,12 @@ def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
 def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             w: np.ndarray, info: np.ndarray) -> int:
     """Sampled timing: compute and hold ``u`` at a sample instant."""
-    w[_cache_off(x, ip) + C_EV_OK] = 0.0
-    o = _scratch_off(ip)
-    _evaluate(t, x, m, p, ip, w, w[o : o + x.size - ip[I_NXP]], False, False)
-    m[0] = w[4 * ip[I_N] + 4 + ip[I_Q]]
+    lay = _layout(ip)
+    n, nxp, q, nxc, o, oc = lay
+    w[oc + C_EV_OK] = 0.0
+    _evaluate(t, x, m, p, ip, w, lay, view(w, o, o + nxc), runtime_flag(False),
+              runtime_flag(False))
+    m[0] = w[4 * n + 4 + q]
     return OK
 
 
@@ -171,18 +189,15 @@ def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarr
 def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Write the recorded signals (names in ``Chen2016Layout.signal_names``)."""
-    n = ip[I_N]
-    nxp = ip[I_NXP]
-    q = ip[I_Q]
-    o = _scratch_off(ip)
-    v = _evaluate(t, x, m, p, ip, w, w[o : o + x.size - nxp], use_held, False)
-    oc = _cache_off(x, ip)
+    lay = _layout(ip)
+    n, nxp, q, nxc, o, oc = lay
+    v = _evaluate(t, x, m, p, ip, w, lay, view(w, o, o + nxc), use_held, runtime_flag(False))
     w[oc + C_EV_OK] = 0.0 if use_held else 1.0
     w[oc + C_EV_V] = v
     w[oc + C_EV_T] = t
-    for j in range(x.size):
+    for j in range(nxp + nxc):
         w[oc + C_EV_X + j] = x[j]
-    aux = w[n + 3 : n + 3 + 3 * n + 1]
+    aux = view(w, n + 3, 4 * n + 4)
     sig[0] = w[0]  # y = z_1
     sig[1] = w[n]  # y_d
     sig[2] = w[n + 1]  # yd_dot

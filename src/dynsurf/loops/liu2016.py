@@ -93,6 +93,7 @@ from dynsurf.blocks.performance import (
 from dynsurf.blocks.plants_mimo import mimo_deriv, mimo_gd, njit_norc
 from dynsurf.blocks.rbf import rbf_basis_at, rbf_basis_lattice_at, rbf_denominator
 from dynsurf.blocks.references import reference_eval
+from dynsurf.engine.kernel import runtime_flag
 from dynsurf.engine.layout import (
     BOUND_VIOLATION,
     DIVERGED,
@@ -313,11 +314,13 @@ def _rhs_core(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
               dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Evaluate the controllers and the plant: the closed-loop derivative into ``dx``."""
     nxp = ip[I_NXP]
-    st = _evaluate(t, x, m, p, ip, w, dx, use_held, False, False, info)
+    st = _evaluate(t, x, m, p, ip, w, dx, use_held, runtime_flag(False), runtime_flag(False),
+                   info)
     if st != OK:
         return st
     if use_held:
-        dx[nxp:] = 0.0
+        for k in range(nxp, x.size):
+            dx[k] = 0.0
     po = ip[I_PLANT_OFF]
     mimo_deriv(ip[I_PLANT_KIND], t, x, w[ip[I_W_U] : ip[I_W_U] + ip[I_M]],
                p[po : po + ip[I_PLANT_LEN]], w[ip[I_W_G] : ip[I_W_G] + nxp],
@@ -371,14 +374,15 @@ def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
     m[nsub * MS] = t
     w[ip[I_W_CACHE]] = 0.0
     o = ip[I_W_DX]
-    st = _evaluate(t, x, m, p, ip, w, w[o : o + x.size], False, True, True, info)
+    st = _evaluate(t, x, m, p, ip, w, w[o : o + x.size], runtime_flag(False), runtime_flag(True),
+                   runtime_flag(True), info)
     if st != OK:
         return st
     _commit(m, ip, w)
     for j in range(nsub):
         m[j * MS + M_VHELD] = w[ip[I_W_V] + j]
         m[j * MS + M_GUARD] = 0.0
-    _track(t, m, ip, w, True)
+    _track(t, m, ip, w, runtime_flag(True))
     return OK
 
 
@@ -387,7 +391,8 @@ def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
         dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Closed-loop derivative ``dx = F(t, x)`` with ``u`` from the hysteresis memory."""
     if info[0] != OK:  # an earlier stage of this step already stopped the run: keep its info
-        dx[:] = 0.0
+        for k in range(dx.size):
+            dx[k] = 0.0
         return int(info[0])
     c = ip[I_W_CACHE]
     if _cache_hit(t, x, ip, w, use_held):
@@ -398,7 +403,8 @@ def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
     w[c] = 0.0
     st = _rhs_core(t, x, m, p, ip, dx, w, use_held, info)
     if st != OK:
-        dx[:] = 0.0
+        for k in range(dx.size):
+            dx[k] = 0.0
     return st
 
 
@@ -408,7 +414,8 @@ def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     """Sampled timing: compute and hold every ``v_j`` at a sample instant."""
     w[ip[I_W_CACHE]] = 0.0
     o = ip[I_W_DX]
-    st = _evaluate(t, x, m, p, ip, w, w[o : o + x.size], False, False, False, info)
+    st = _evaluate(t, x, m, p, ip, w, w[o : o + x.size], runtime_flag(False), runtime_flag(False),
+                   runtime_flag(False), info)
     if st != OK:
         return st
     for j in range(ip[I_M]):
@@ -435,7 +442,7 @@ def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarr
     for j in range(nsub):
         if w[ip[I_SUB + j * SUB_STRIDE + S_AUX] + AUX_GUARD] > 0.0:
             m[j * MS + M_GUARD] += 1.0
-    _track(t, m, ip, w, False)
+    _track(t, m, ip, w, runtime_flag(False))
     m[nsub * MS] = t
     for k in range(nx):
         w[c + 3 + k] = x[k]
@@ -452,7 +459,8 @@ def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     if not _cache_hit(t, x, ip, w, use_held):
         w[ip[I_W_CACHE]] = 0.0
         o = ip[I_W_DX]
-        st = _evaluate(t, x, m, p, ip, w, w[o : o + x.size], use_held, False, False, info)
+        st = _evaluate(t, x, m, p, ip, w, w[o : o + x.size], use_held, runtime_flag(False),
+                       runtime_flag(False), info)
         if st != OK:
             return st
     wu = ip[I_W_U]
