@@ -68,7 +68,7 @@ def _signal_series(res: Any, signals: list[str]) -> dict[str, np.ndarray]:
 
 
 def _run_chunk(scenarios: list[Any], record: bool, signals: list[str]) -> list[RunOut]:
-    """Run a chunk of scenarios in one batched, compiled, parallel call.
+    """Run a chunk of scenarios in one :func:`simulate_batch` call (compiled kernels, threads).
 
     :func:`dynsurf.engine.batch.simulate_batch` gives every run the metrics, status and
     series a run made alone would have (to the last bit); the per-run wall time is the
