@@ -40,6 +40,7 @@ import numba
 import numpy as np
 from pydantic import ValidationError
 
+from dynsurf.engine import dispatch
 from dynsurf.engine.layout import IP_FAMILY, IP_NSIG
 from dynsurf.engine.packing import Packed
 from dynsurf.engine.simulate import (
@@ -328,8 +329,8 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
     walls = np.zeros(n)
     layouts: set[tuple[Any, ...]] = set()
 
-    def finish(i: int, sc: Scenario, pk: Packed, ks: KernelSettings) -> None:
-        out = run_packed(pk, ks, record)
+    def finish(i: int, sc: Scenario, pk: Packed, ks: KernelSettings, kernel: Any) -> None:
+        out = run_packed(pk, ks, record, kernel)
         walls[i] = out.wall
         steps[i] = out.done
         final[i] = out.x_end
@@ -340,13 +341,14 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
             results[i] = make_result(sc, pk, ks, out.done, out.sig_rec, out.acc, out.info,
                                      True, out.wall, "compiled (batch)")
 
-    def prepare(i: int) -> tuple[int, Scenario, Packed, KernelSettings]:
+    def prepare(i: int) -> tuple[int, Scenario, Packed, KernelSettings, Any]:
         sc = make(i)
         _check_scenario(i, sc)
         pk = pack(sc)
         ks = kernel_settings(sc)
         layouts.add(_group_key(pk, ks, record))
-        return i, sc, pk, ks
+        # resolved here, in one thread: two workers never build the same family's kernel
+        return i, sc, pk, ks, dispatch.kernel_for(pk.ip)
 
     _pipeline(n, prepare, finish, nthreads)
     return BatchResult(metrics=metrics, status=status, final_state=final, steps_done=steps,
