@@ -198,31 +198,22 @@ def _within(a: np.ndarray, bound: float) -> bool:
 
 
 @njit(cache=True, forceinline=True, _nrt=False)
-def _check_state(x: np.ndarray, bound: float, info: np.ndarray, t: float) -> int:
-    if _within(x, bound):
+def _check(a: np.ndarray, bound: float, info: np.ndarray, t: float, signals: bool) -> int:
+    """Divergence check of the states (``signals=False``) or the signals at time ``t``.
+
+    Returns ``OK``, or ``DIVERGED`` with ``info = [status, t, index, value]`` of the first
+    entry beyond ``±bound`` (or NaN); a signal's index is stored as ``-1 - i``, so that it
+    cannot be mistaken for a state's.
+    """
+    if _within(a, bound):
         return OK
-    for i in range(x.size):
-        xi = x[i]
-        if not (abs(xi) <= bound):  # also catches NaN
+    for i in range(a.size):
+        ai = a[i]
+        if not (abs(ai) <= bound):  # also catches NaN
             info[0] = DIVERGED
             info[1] = t
-            info[2] = i
-            info[3] = xi
-            return DIVERGED
-    return OK
-
-
-@njit(cache=True, forceinline=True, _nrt=False)
-def _check_signals(sig: np.ndarray, bound: float, info: np.ndarray, t: float) -> int:
-    if _within(sig, bound):
-        return OK
-    for i in range(sig.size):
-        si = sig[i]
-        if not (abs(si) <= bound):
-            info[0] = DIVERGED
-            info[1] = t
-            info[2] = -1 - i  # negative index: a signal, not a state
-            info[3] = si
+            info[2] = -1 - i if signals else i
+            info[3] = ai
             return DIVERGED
     return OK
 
@@ -315,7 +306,7 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
     if st == OK:
         st = fam_signals(t0, x, m, p, ip, sig, w, sampled, info)
     if st == OK:
-        st = _check_signals(sig, bound, info, t0)
+        st = _check(sig, bound, info, t0, runtime_flag(True))
     if st != OK:
         info[0] = st
         if math.isnan(info[1]):
@@ -358,7 +349,7 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
         t_new = t0 + (k + 1) * dt
         for j in range(nx):
             xt[j] = x[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        st = _check_state(xt, bound, info, t_new)
+        st = _check(xt, bound, info, t_new, runtime_flag(False))
         if st != OK:
             break
         for j in range(nx):
@@ -370,7 +361,7 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
             sig_prev[j] = sig[j]
         st = fam_signals(t_new, x, m, p, ip, sig, w, sampled, info)
         if st == OK:
-            st = _check_signals(sig, bound, info, t_new)
+            st = _check(sig, bound, info, t_new, runtime_flag(True))
         if st != OK:
             break
         done = k + 1
