@@ -38,7 +38,8 @@ FIGURE_BINS = 1500
 #: Resolution of the saved PNG files.
 DPI = 110
 #: zlib level of the PNG files: 1 writes several times faster than the default 6, for files
-#: about a third larger (plots are mostly flat colour and compress well either way).
+#: about 8 % larger (measured on the study figures: mostly flat colour, which compresses well
+#: either way).
 PNG_COMPRESS_LEVEL = 1
 
 #: Line styles per scheme label, so a scheme looks the same in every figure.
