@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from dynsurf.blocks.hot import njit_norc
 
 NONE = 0
 SATURATION = 1
@@ -20,7 +20,7 @@ ONE_MINUS_TANH1 = 1.0 - math.tanh(1.0)
 # Hot path of the closed loops: inlined by LLVM (forceinline) and compiled without reference
 # counting (_nrt=False; numba then refuses allocations and returned views), see
 # docs/performance.md.
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def saturation(u: float, v_max: float) -> float:
     """Hard saturation ``sat(u)`` (P1 eq. 2): ``v_max·sgn(u)`` if ``|u| ≥ v_max``, else ``u``."""
     if u >= v_max:
@@ -30,19 +30,19 @@ def saturation(u: float, v_max: float) -> float:
     return u
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def smooth_saturation(u: float, v_max: float) -> float:
     """Smooth model ``g(u) = v_max·tanh(u/v_max)`` (P1 eq. 13)."""
     return v_max * math.tanh(u / v_max)
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def saturation_model_bound(v_max: float) -> float:
     """Bound ``D = v_max(1 − tanh 1)`` of ``|sat(u) − g(u)|`` (P1 eqs. 14–15)."""
     return v_max * ONE_MINUS_TANH1
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def actuator_eval(kind: int, u: float, v_max: float) -> float:
     """Apply the static actuator ``kind`` to the controller output ``u``."""
     if kind == SATURATION:

@@ -10,13 +10,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from dynsurf.blocks.hot import njit_norc
 
 
 # Hot path of the closed loops: inlined by LLVM (forceinline) and compiled without reference
 # counting (_nrt=False; numba then refuses allocations and returned views), see
 # docs/performance.md.
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def sigmoid_basis(x: float, r1: float, r2: float, r3: float, r4: float) -> float:
     """One sigmoid basis value ``r1/(r2 + exp(−x/r3)) + r4`` (P1 eq. 20).
 
@@ -30,14 +31,14 @@ def sigmoid_basis(x: float, r1: float, r2: float, r3: float, r4: float) -> float
     return r1 / (r2 + math.exp(a)) + r4
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def sigmoid_features(xs: np.ndarray, r: np.ndarray, out: np.ndarray) -> None:
     """Apply :func:`sigmoid_basis` elementwise: ``out[k] = φ(xs[k])`` with ``r = (r1..r4)``."""
     for k in range(xs.size):
         out[k] = sigmoid_basis(xs[k], r[0], r[1], r[2], r[3])
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def linear_output(w: np.ndarray, phi: np.ndarray) -> float:
     """Network output ``Ŵᵀφ``."""
     acc = 0.0

@@ -18,9 +18,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from dynsurf.blocks.approximators import linear_output, sigmoid_basis
+from dynsurf.blocks.hot import njit_norc
 
 # parameter block offsets
 CP_LAMBDA = 0
@@ -63,7 +63,7 @@ def aux_size(n: int) -> int:
 # Hot path of the closed loops: inlined by LLVM (forceinline) and compiled without reference
 # counting (_nrt=False; numba then refuses allocations and returned views), see
 # docs/performance.md.
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def _nn_input(code: int, n: int, z: np.ndarray, yref: np.ndarray, e: float, ie: float,
               aux: np.ndarray) -> float:
     if code < 100:
@@ -79,7 +79,7 @@ def _nn_input(code: int, n: int, z: np.ndarray, yref: np.ndarray, e: float, ie: 
     return ie
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def isdsc_law(n: int, z: np.ndarray, yref: np.ndarray, xc: np.ndarray, cp: np.ndarray,
               codes: np.ndarray, use_nn: bool, robust: bool, init: bool,
               dxc: np.ndarray, aux: np.ndarray, phi: np.ndarray) -> float:

@@ -43,7 +43,7 @@ from __future__ import annotations
 import numpy as np
 
 from dynsurf.blocks.approximators import linear_output
-from dynsurf.blocks.plants_mimo import njit_norc
+from dynsurf.blocks.hot import njit_norc
 from dynsurf.engine.layout import OK, SINGULAR
 
 PRINTED = 0

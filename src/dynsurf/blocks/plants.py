@@ -21,7 +21,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from dynsurf.blocks.hot import njit_norc
 
 SPRING_MASS_DAMPER = 0
 FLEXIBLE_JOINT = 1
@@ -31,7 +32,7 @@ CANONICAL_LINEAR = 2
 # Hot path of the closed loops: inlined by LLVM (forceinline) and compiled without reference
 # counting (_nrt=False; numba then refuses allocations and returned views), see
 # docs/performance.md.
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def plant_deriv(kind: int, t: float, x: np.ndarray, v: float, pp: np.ndarray,
                 dx: np.ndarray) -> None:
     """Write ``ẋ = f(t, x, v)`` into ``dx``.
@@ -76,7 +77,7 @@ def plant_deriv(kind: int, t: float, x: np.ndarray, v: float, pp: np.ndarray,
         dx[n - 1] = acc
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def plant_canonical(kind: int, x: np.ndarray, pp: np.ndarray, z: np.ndarray) -> None:
     """Write the canonical coordinates ``z_1..z_n`` of state ``x`` into ``z``."""
     if kind == FLEXIBLE_JOINT:

@@ -49,33 +49,12 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from numba import njit
+
+from dynsurf.blocks.hot import njit_norc
 
 LIU2016_EQ60 = 0
 COUPLED_TERMS = 1
 
-
-def _make_njit_norc():  # noqa: ANN202
-    """``njit(cache=True)`` without NRT reference counting and force-inlined, if possible.
-
-    Each array argument or view costs compiled code two atomic reference-count operations;
-    in P2's closed loop they were half the run time.  The functions decorated with
-    :data:`njit_norc` never allocate, and every array they touch is owned by the caller for
-    the whole call, so the counting is not needed.  ``forceinline`` lets LLVM inline them
-    into their callers: an array argument is seven machine words, so the calls of the law
-    (dozens of words each) cost more than the arithmetic they carried.  ``_nrt`` is an
-    internal numba option: without it (or ``forceinline``) the decorator falls back to plain
-    ``njit(cache=True)`` (slower, same results).
-    """
-    try:
-        deco = njit(cache=True, forceinline=True, _nrt=False)
-    except (KeyError, TypeError, ValueError):  # pragma: no cover - numba without the option
-        return njit(cache=True)
-    return deco
-
-
-#: Decorator of the hot, allocation-free functions of P2's loop (see :func:`_make_njit_norc`).
-njit_norc = _make_njit_norc()
 
 #: Elementary functions of a factor, by code.
 FN_CODES: dict[str, int] = {"id": 0, "sin": 1, "cos": 2, "tanh": 3, "exp": 4, "abs": 5}

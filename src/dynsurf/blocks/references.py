@@ -24,7 +24,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+
+from dynsurf.blocks.hot import njit_norc
 
 SINUSOIDS = 0
 STEP = 1
@@ -34,7 +35,7 @@ PIECEWISE_LINEAR = 2
 # Hot path of the closed loops: inlined by LLVM (forceinline) and compiled without reference
 # counting (_nrt=False; numba then refuses allocations and returned views), see
 # docs/performance.md.
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def reference_eval(kind: int, t: float, rp: np.ndarray, out: np.ndarray) -> None:
     """Write ``y_d(t)``, ``ẏ_d(t)`` and ``ÿ_d(t)`` into ``out[0:3]``.
 

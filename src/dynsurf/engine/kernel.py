@@ -31,6 +31,7 @@ from numba import njit, types
 from numba.core import cgutils
 from numba.extending import intrinsic, overload
 
+from dynsurf.blocks.hot import njit_norc
 from dynsurf.engine.layout import (
     DIVERGED,
     IP_CTRL_HI,
@@ -184,7 +185,7 @@ def _runtime_flag_ol(b):  # no annotations: numba compares them with the impleme
     return None
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def _within(a: np.ndarray, bound: float) -> bool:
     """Whether every entry of ``a`` is within ``±bound`` (``False`` for a NaN).
 
@@ -197,7 +198,7 @@ def _within(a: np.ndarray, bound: float) -> bool:
     return ok
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def _check(a: np.ndarray, bound: float, info: np.ndarray, t: float, signals: bool) -> int:
     """Divergence check of the states (``signals=False``) or the signals at time ``t``.
 

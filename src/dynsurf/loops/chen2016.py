@@ -16,10 +16,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from dynsurf.blocks.actuators import actuator_eval
 from dynsurf.blocks.controller_chen2016 import isdsc_law
+from dynsurf.blocks.hot import njit_norc
 from dynsurf.blocks.plants import plant_canonical, plant_deriv
 from dynsurf.blocks.references import reference_eval
 from dynsurf.engine.kernel import runtime_flag, small_index, view
@@ -66,7 +66,7 @@ def work_size(n: int, q: int, nx: int, nxp: int) -> int:
     return 4 * n + 6 + q + (nx - nxp) + CACHE_SIZE + nx
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def _layout(ip: np.ndarray) -> tuple[int, int, int, int, int, int]:
     """``(n, nxp, q, nxc, o_sc, o_c)`` of a packed loop, read from ``ip`` once per call.
 
@@ -83,7 +83,7 @@ def _layout(ip: np.ndarray) -> tuple[int, int, int, int, int, int]:
     return n, nxp, q, nxc, o_sc, o_sc + nxc
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def _law_cached(t: float, x: np.ndarray, w: np.ndarray, nx: int, oc: int) -> bool:
     """Whether the cached evaluation of the law is at exactly ``(t, x)``."""
     hit = w[oc + C_EV_OK] == 1.0 and w[oc + C_EV_T] == t
@@ -94,7 +94,7 @@ def _law_cached(t: float, x: np.ndarray, w: np.ndarray, nx: int, oc: int) -> boo
     return hit
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
               w: np.ndarray, lay: tuple[int, int, int, int, int, int], dxc: np.ndarray,
               use_held: bool, init: bool) -> float:
@@ -129,7 +129,7 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     return v
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
          w: np.ndarray, info: np.ndarray) -> int:
     """Set ``β_i(0) = z̄_i(0)`` (P1 §Step 1–n) and the held control; empty the caches."""
@@ -143,7 +143,7 @@ def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
     return OK
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
         dx: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Closed-loop derivative ``dx = F(t, x)`` (the law is reused if cached at ``(t, x)``)."""
@@ -165,7 +165,7 @@ def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
     return OK
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             w: np.ndarray, info: np.ndarray) -> int:
     """Sampled timing: compute and hold ``u`` at a sample instant."""
@@ -178,14 +178,14 @@ def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     return OK
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
              w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Nothing to update: P1's actuator has no memory."""
     return OK
 
 
-@njit(cache=True, forceinline=True, _nrt=False)
+@njit_norc
 def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
     """Write the recorded signals (names in ``Chen2016Layout.signal_names``)."""

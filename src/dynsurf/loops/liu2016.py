@@ -41,7 +41,7 @@ Speed
 -----
 Arrays are indexed at offsets instead of sliced wherever the called function allows it, and
 the family's functions are compiled without reference counting
-(:data:`dynsurf.blocks.plants_mimo.njit_norc`): in compiled code every array argument or view
+(:data:`dynsurf.blocks.hot.njit_norc`): in compiled code every array argument or view
 costs two atomic reference-count operations, which were half the run time.
 :func:`step_end` evaluates the full derivative at the accepted point, which is exactly the
 first RK4 stage of the next step and the point :func:`signals` records: both reuse it when
@@ -75,6 +75,7 @@ from dynsurf.blocks.controller_liu2016 import (
     liu_law,
     liu_law_input,
 )
+from dynsurf.blocks.hot import njit_norc
 from dynsurf.blocks.hysteresis import (
     backlash_ode_step,
     backlash_ode_step_ok,
@@ -90,7 +91,7 @@ from dynsurf.blocks.performance import (
     ppc_margins,
     ppc_transform,
 )
-from dynsurf.blocks.plants_mimo import mimo_deriv, mimo_gd, njit_norc
+from dynsurf.blocks.plants_mimo import mimo_deriv, mimo_gd
 from dynsurf.blocks.rbf import rbf_basis_at, rbf_basis_lattice_at, rbf_denominator
 from dynsurf.blocks.references import reference_eval
 from dynsurf.engine.kernel import runtime_flag
