@@ -15,6 +15,7 @@ IP_NSIG = 3  # number of recorded signals
 IP_CTRL_LO = 4  # controller states occupy x[lo:hi] (discretised in sampled mode)
 IP_CTRL_HI = 5
 IP_NW = 6  # work-array size
+IP_PLANT_FN = 7  # address of the plant's compiled function (dynsurf.core.fnptr)
 IP_HEADER = 8
 
 # status codes, info = [code, time, index, value]

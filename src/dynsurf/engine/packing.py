@@ -23,6 +23,11 @@ class ParamBuilder:
         self._n += arr.size
         return off, arr.size
 
+    @property
+    def size(self) -> int:
+        """Number of values appended so far (the offset of the next block)."""
+        return self._n
+
     def array(self) -> np.ndarray:
         """The concatenated float64 vector."""
         if not self._chunks:
@@ -46,6 +51,9 @@ class Packed:
         Signals whose metric accumulators the kernel keeps (for example ``e``, ``v``).
     has_memory : bool
         Whether the family keeps step memory that an adaptive solver cannot honour.
+    functions : dict
+        ``ip`` slot → compiled function (``.address``) the loop calls by address; the
+        address is written again before every kernel call (it differs between processes).
     """
 
     p: np.ndarray
@@ -56,6 +64,7 @@ class Packed:
     signal_names: list[str]
     metric_signals: list[str]
     has_memory: bool = False
+    functions: dict[int, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property

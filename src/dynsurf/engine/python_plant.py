@@ -3,9 +3,10 @@
 The compiled loop cannot call a Python function.  Instead of keeping a second, Python copy of
 the step loop (which could drift from the compiled one), :func:`interpreted_kernel` builds
 new function objects from the very code objects of the step loop and the P1
-family, with their global names ``plant_deriv`` / ``plant_canonical`` bound to the user's
-functions.  Every equation of the controller, actuator and reference still runs compiled; the
-step loop and the plant run in the interpreter, roughly 100× slower than a built-in plant.
+family, with their global name ``call_plant`` (the call of a compiled plant by address,
+:mod:`dynsurf.core.fnptr`) bound to the user's functions.  Every equation of the controller,
+actuator and reference still runs compiled; the step loop and the plant run in the
+interpreter, roughly 100× slower than a compiled plant.
 
 Examples
 --------
@@ -24,11 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from dynsurf.core.fnptr import CANON, DERIV
 from dynsurf.engine import kernel
 from dynsurf.loops import chen2016
-
-#: Plant kind code of a Python plant (never reaches compiled code).
-PYTHON_KIND = -1
 
 
 class PythonPlant:
@@ -79,22 +78,20 @@ class PythonPlant:
         if dx.shape != x0a.shape:
             raise ValueError(f"plant.f returned {dx.size} derivatives for {x0a.size} states")
 
-    def block(self) -> tuple[int, list[float], list[float], list[str]]:
-        """``(kind, parameter block, x0, state names)`` as the packer expects."""
-        return PYTHON_KIND, [0.0], self.x0.tolist(), self.state_names
+    def block(self) -> tuple[PythonPlant, list[float], list[float], list[str]]:
+        """``(plant function, parameter block, x0, state names)`` as the packer expects."""
+        return self, [0.0], self.x0.tolist(), self.state_names
 
-    def deriv_adapter(self, kind: int, t: float, x: np.ndarray, v: float, pp: np.ndarray,
-                      dx: np.ndarray) -> None:
-        """Stand-in for :func:`dynsurf.blocks.plants.plant_deriv`."""
-        dx[:] = self.f(t, x, v, self.params)
-
-    def canonical_adapter(self, kind: int, x: np.ndarray, pp: np.ndarray,
-                          z: np.ndarray) -> None:
-        """Stand-in for :func:`dynsurf.blocks.plants.plant_canonical`."""
-        if self.z is None:
-            z[:] = x[: z.size]
-        else:
-            z[:] = self.z(x, self.params)
+    def call(self, addr: int, what: int, t: float, x: np.ndarray, u: np.ndarray,
+             pp: np.ndarray, out: np.ndarray) -> None:
+        """Stand-in for :func:`dynsurf.core.fnptr.call_plant` (``addr`` unused)."""
+        if what == DERIV:
+            out[:] = self.f(t, x, u[0], self.params)
+        elif what == CANON:
+            if self.z is None:
+                out[:] = x[: out.size]
+            else:
+                out[:] = self.z(x, self.params)
 
 
 def _rebind(func: Any, **names: Any) -> types.FunctionType:
@@ -105,10 +102,10 @@ def _rebind(func: Any, **names: Any) -> types.FunctionType:
 
 def interpreted_kernel(plant: PythonPlant) -> Callable[..., int]:
     """The kernel's own code, interpreted, with the P1 family's plant calls bound to ``plant``."""
-    ev = _rebind(chen2016._evaluate, plant_canonical=plant.canonical_adapter)
+    ev = _rebind(chen2016._evaluate, call_plant=plant.call)
     fam = types.SimpleNamespace(
         init=_rebind(chen2016.init, _evaluate=ev),
-        rhs=_rebind(chen2016.rhs, _evaluate=ev, plant_deriv=plant.deriv_adapter),
+        rhs=_rebind(chen2016.rhs, _evaluate=ev, call_plant=plant.call),
         control=_rebind(chen2016.control, _evaluate=ev),
         step_end=chen2016.step_end,
         signals=_rebind(chen2016.signals, _evaluate=ev),

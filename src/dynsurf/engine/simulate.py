@@ -153,6 +153,8 @@ def run_packed(packed: Packed, ks: KernelSettings, record: bool,
     """
     if kernel is None:
         kernel = dispatch.kernel_for(packed.ip)
+    for slot, fn in packed.functions.items():  # addresses are per process (Packed pickles)
+        packed.ip[slot] = fn.address
     sig_rec = np.zeros((ks.n_rec if record else 1, int(packed.ip[IP_NSIG])))
     midx = packed.metric_idx
     acc = np.zeros((midx.size, ACC_SIZE))

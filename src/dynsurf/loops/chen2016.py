@@ -1,8 +1,11 @@
 """Closed loop of P1: SISO plant + static actuator + adaptive neural DSC-ISMC + reference.
 
-State ``x = [plant state (nx_p), ∫e, β_2..β_n, Ŵ (q), ε̂_N]``; step memory ``m = [u_held]``
-(used in sampled timing only).  The family-specific part of ``ip`` (after the engine header)
-and the work array are laid out by :class:`dynsurf.loops.chen2016_pack.Chen2016Layout`.
+State ``x = [plant state (nx_p), ∫e, β_2..β_n, Ŵ (q), ε̂_N]``; step memory
+``m = [u_held, t_k, actuator-chain memory]``: the held control (sampled timing) and the
+memory of the actuator chain at the last accepted step ``t_k`` (blocks/actuator_chain.py; a
+chain of static blocks, such as P1's saturation, has none and costs nothing at step ends).
+The family-specific part of ``ip`` (after the engine header) and the work array are laid
+out by :mod:`dynsurf.loops.chen2016_pack`.
 
 Two caches in the work array save evaluations without changing a single operation: the
 reference is evaluated once per distinct time (RK4 stages 2 and 3 share ``t + dt/2``), and the
@@ -17,31 +20,30 @@ import math
 
 import numpy as np
 
-from dynsurf.blocks.actuators import actuator_eval
+from dynsurf.blocks.actuator_chain import chain_commit, chain_eval
 from dynsurf.blocks.controller_chen2016 import isdsc_law
 from dynsurf.blocks.hot import njit_norc
-from dynsurf.blocks.plants import plant_canonical, plant_deriv
 from dynsurf.blocks.references import reference_eval
+from dynsurf.core.fnptr import CANON, DERIV, call_plant
 from dynsurf.engine.kernel import runtime_flag, small_index, view
-from dynsurf.engine.layout import IP_HEADER, OK
+from dynsurf.engine.layout import IP_HEADER, IP_NM, IP_PLANT_FN, OK
 
-# family ip offsets
+# family ip offsets (the plant function's address is the engine header's IP_PLANT_FN)
 I_N = IP_HEADER + 0
 I_NXP = IP_HEADER + 1
-I_PLANT_KIND = IP_HEADER + 2
-I_PLANT_OFF = IP_HEADER + 3
-I_PLANT_LEN = IP_HEADER + 4
-I_REF_KIND = IP_HEADER + 5
-I_REF_OFF = IP_HEADER + 6
-I_REF_LEN = IP_HEADER + 7
-I_ACT_KIND = IP_HEADER + 8
-I_ACT_OFF = IP_HEADER + 9  # p[off] = v_max
-I_CP_OFF = IP_HEADER + 10
-I_CP_LEN = IP_HEADER + 11
-I_Q = IP_HEADER + 12
-I_USE_NN = IP_HEADER + 13
-I_ROBUST = IP_HEADER + 14
-I_CODES = IP_HEADER + 15  # q codes follow
+I_PLANT_OFF = IP_HEADER + 2
+I_PLANT_LEN = IP_HEADER + 3
+I_REF_KIND = IP_HEADER + 4
+I_REF_OFF = IP_HEADER + 5
+I_REF_LEN = IP_HEADER + 6
+I_CHAIN = IP_HEADER + 7  # ip offset of the actuator chain (blocks/actuator_chain.py)
+I_W_CAND = IP_HEADER + 8  # work offset of the chain's candidate memory
+I_CP_OFF = IP_HEADER + 9
+I_CP_LEN = IP_HEADER + 10
+I_Q = IP_HEADER + 11
+I_USE_NN = IP_HEADER + 12
+I_ROBUST = IP_HEADER + 13
+I_CODES = IP_HEADER + 14  # q codes follow
 
 # work array: [z (n), yref (3), aux (3n+1), phi (q), u, v, scratch (controller-state size),
 #              cache: ref_ok, ref_t, ev_ok, ev_v, ev_t, ev_x (nx)]
@@ -61,9 +63,18 @@ CACHE_SIZE = 5  # plus nx
 # passes to the blocks with kernel.view: no negative-index wraparound, no slice clamping.
 
 
-def work_size(n: int, q: int, nx: int, nxp: int) -> int:
-    """Size of the work array for order ``n``, ``q`` weights and ``nx`` states."""
-    return 4 * n + 6 + q + (nx - nxp) + CACHE_SIZE + nx
+#: step memory: held control, time of the last accepted step, then the chain's memory
+M_HELD = 0
+M_TK = 1
+M_CHAIN = 2
+
+
+def work_size(n: int, q: int, nx: int, nxp: int, chain_mem: int = 0) -> int:
+    """Size of the work array for order ``n``, ``q`` weights and ``nx`` states.
+
+    The actuator chain's candidate memory (``chain_mem`` entries) comes last.
+    """
+    return 4 * n + 6 + q + (nx - nxp) + CACHE_SIZE + nx + chain_mem
 
 
 @njit_norc
@@ -97,10 +108,11 @@ def _law_cached(t: float, x: np.ndarray, w: np.ndarray, nx: int, oc: int) -> boo
 @njit_norc
 def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
               w: np.ndarray, lay: tuple[int, int, int, int, int, int], dxc: np.ndarray,
-              use_held: bool, init: bool) -> float:
+              use_held: bool, init: bool, info: np.ndarray) -> float:
     """Compute the control at ``(t, x)``; fill the work array; return the applied ``v``.
 
-    ``lay`` is :func:`_layout` of ``ip``.
+    ``lay`` is :func:`_layout` of ``ip``.  An actuator block that refuses the step (the ode
+    backlash beyond its stability limit) sets ``info`` (code, time, block, value).
     """
     n, nxp, q, nxc, o_sc, oc = lay
     p_off = small_index(ip[I_PLANT_OFF])
@@ -110,8 +122,9 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     yref = view(w, n, n + 3)
     aux = view(w, n + 3, 4 * n + 4)
     phi = view(w, 4 * n + 4, 4 * n + 4 + q)
-    plant_canonical(ip[I_PLANT_KIND], view(x, 0, nxp),
-                    view(p, p_off, p_off + small_index(ip[I_PLANT_LEN])), z)
+    # canonical coordinates z (P1 eqs. 7-12) from the plant's compiled function
+    call_plant(ip[IP_PLANT_FN], CANON, t, view(x, 0, nxp), view(w, 4 * n + 5 + q, 4 * n + 6 + q),
+               view(p, p_off, p_off + small_index(ip[I_PLANT_LEN])), z)
     if not (w[oc + C_REF_OK] == 1.0 and w[oc + C_REF_T] == t):
         rp = view(p, r_off, r_off + small_index(ip[I_REF_LEN]))
         reference_eval(ip[I_REF_KIND], t, rp, yref)
@@ -122,8 +135,15 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     u = isdsc_law(n, z, yref, view(x, nxp, nxp + nxc), cp, codes, ip[I_USE_NN] != 0,
                   ip[I_ROBUST] != 0, init, dxc, aux, phi)
     if use_held:
-        u = m[0]
-    v = actuator_eval(ip[I_ACT_KIND], u, p[small_index(ip[I_ACT_OFF])])
+        u = m[M_HELD]
+    # the actuator chain from u to the plant's input v (init: the backlash jumps, t_k = t)
+    v, code, value = chain_eval(u, t - m[M_TK], init, p, ip, small_index(ip[I_CHAIN]), m,
+                                M_CHAIN, w, small_index(ip[I_W_CAND]))
+    if code != OK:
+        info[0] = code
+        info[1] = t
+        info[2] = 0.0
+        info[3] = value
     w[4 * n + 4 + q] = u
     w[4 * n + 5 + q] = v
     return v
@@ -137,10 +157,12 @@ def init(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
     n, nxp, q, nxc, o, oc = lay
     w[oc + C_REF_OK] = 0.0
     w[oc + C_EV_OK] = 0.0
+    m[M_TK] = t
     _evaluate(t, x, m, p, ip, w, lay, view(w, o, o + nxc), runtime_flag(False),
-              runtime_flag(True))
-    m[0] = w[4 * n + 4 + q]
-    return OK
+              runtime_flag(True), info)
+    m[M_HELD] = w[4 * n + 4 + q]
+    chain_commit(ip, small_index(ip[I_CHAIN]), m, M_CHAIN, w, small_index(ip[I_W_CAND]))
+    return int(info[0])
 
 
 @njit_norc
@@ -155,14 +177,16 @@ def rhs(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
             dx[nxp + j] = w[o + j]
     else:
         v = _evaluate(t, x, m, p, ip, w, lay, view(dx, nxp, nxp + nxc), use_held,
-                      runtime_flag(False))
+                      runtime_flag(False), info)
         if use_held:
             for j in range(nxp, nxp + nxc):
                 dx[j] = 0.0
     p_off = small_index(ip[I_PLANT_OFF])
-    plant_deriv(ip[I_PLANT_KIND], t, view(x, 0, nxp), v,
-                view(p, p_off, p_off + small_index(ip[I_PLANT_LEN])), view(dx, 0, nxp))
-    return OK
+    iv = 4 * n + 5 + q
+    w[iv] = v
+    call_plant(ip[IP_PLANT_FN], DERIV, t, view(x, 0, nxp), view(w, iv, iv + 1),
+               view(p, p_off, p_off + small_index(ip[I_PLANT_LEN])), view(dx, 0, nxp))
+    return int(info[0])
 
 
 @njit_norc
@@ -173,16 +197,24 @@ def control(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     n, nxp, q, nxc, o, oc = lay
     w[oc + C_EV_OK] = 0.0
     _evaluate(t, x, m, p, ip, w, lay, view(w, o, o + nxc), runtime_flag(False),
-              runtime_flag(False))
-    m[0] = w[4 * n + 4 + q]
-    return OK
+              runtime_flag(False), info)
+    m[M_HELD] = w[4 * n + 4 + q]
+    return int(info[0])
 
 
 @njit_norc
 def step_end(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
              w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
-    """Nothing to update: P1's actuator has no memory."""
-    return OK
+    """Commit the actuator chain's memory at the accepted point (nothing for static chains)."""
+    if ip[IP_NM] <= M_CHAIN:
+        return OK
+    lay = _layout(ip)
+    n, nxp, q, nxc, o, oc = lay
+    w[oc + C_EV_OK] = 0.0
+    _evaluate(t, x, m, p, ip, w, lay, view(w, o, o + nxc), use_held, runtime_flag(False), info)
+    chain_commit(ip, small_index(ip[I_CHAIN]), m, M_CHAIN, w, small_index(ip[I_W_CAND]))
+    m[M_TK] = t
+    return int(info[0])
 
 
 @njit_norc
@@ -191,7 +223,8 @@ def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     """Write the recorded signals (names in ``Chen2016Layout.signal_names``)."""
     lay = _layout(ip)
     n, nxp, q, nxc, o, oc = lay
-    v = _evaluate(t, x, m, p, ip, w, lay, view(w, o, o + nxc), use_held, runtime_flag(False))
+    v = _evaluate(t, x, m, p, ip, w, lay, view(w, o, o + nxc), use_held, runtime_flag(False),
+                  info)
     w[oc + C_EV_OK] = 0.0 if use_held else 1.0
     w[oc + C_EV_V] = v
     w[oc + C_EV_T] = t
@@ -224,4 +257,4 @@ def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     o += n
     for i in range(nxp):
         sig[o + i] = x[i]
-    return OK
+    return int(info[0])

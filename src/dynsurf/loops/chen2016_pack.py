@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-from dynsurf.blocks import actuators, plants, references
+from dynsurf.blocks import references
+from dynsurf.blocks.actuator_chain import ChainLayout, chain_layout
 from dynsurf.blocks.controller_chen2016 import SIGNAL_CODES, aux_size, cp_size, xc_size
 from dynsurf.engine.layout import (
     FAMILY_CHEN2016,
@@ -18,9 +20,12 @@ from dynsurf.engine.layout import (
     IP_NSIG,
     IP_NW,
     IP_NX,
+    IP_PLANT_FN,
 )
 from dynsurf.engine.packing import Packed, ParamBuilder
 from dynsurf.loops import chen2016 as fam
+from dynsurf.plants.analysis import p1_program
+from dynsurf.plants.codegen import compile_program
 from dynsurf.scenarios import schema as S
 
 
@@ -37,27 +42,25 @@ def reference_of(spec: S.SinusoidsRef | S.StepRef | S.PiecewiseLinearRef | S.Tra
     return references.chen2016_trapezoid()
 
 
-def plant_block(spec: S.PlantSpec) -> tuple[int, list[float], list[float], list[str]]:
-    """Kind, parameter block, initial state and state names of a SISO plant."""
-    if isinstance(spec, S.SpringMassDamper):
-        return (plants.SPRING_MASS_DAMPER,
-                [spec.m, spec.c, spec.k, spec.disturbance_amplitude, spec.disturbance_omega],
-                list(spec.x0), ["x1", "x2"])
-    if isinstance(spec, S.FlexibleJoint):
-        return (plants.FLEXIBLE_JOINT, [spec.MgL, spec.I, spec.J, spec.K], list(spec.x0),
-                ["q", "q_dot", "theta", "theta_dot"])
-    n = spec.order
-    x0 = list(spec.x0) if spec.x0 is not None else [0.0] * n
-    return (plants.CANONICAL_LINEAR, [n, spec.b, *spec.a], x0, [f"x{i + 1}" for i in range(n)])
+def plant_block(spec: S.PlantSpec) -> tuple[Any, list[float], list[float], list[str]]:
+    """Compiled function, parameter block, initial state and state names of a SISO plant."""
+    if not isinstance(spec, S.ExprPlant):
+        raise ValueError("plant.type = 'python' needs simulate(..., plant=PythonPlant(...))")
+    compiled = compile_program(p1_program(spec))
+    return compiled, [float(v) for v in spec.params.values()], list(spec.x0), list(spec.states)
 
 
-def actuator_block(spec: S.ActuatorSpec) -> tuple[int, float]:
-    """Kind and ``v_max`` of a static actuator."""
-    if isinstance(spec, S.SaturationAct):
-        kind = actuators.SATURATION if spec.type == "saturation" else \
-            actuators.SMOOTH_SATURATION
-        return kind, spec.v_max
-    return actuators.NONE, math.inf
+def chain_of(sc: S.Scenario, channel: int, p_offset: int) -> ChainLayout:
+    """The actuator chain of ``channel`` (validated by the scenario) for packing."""
+    return chain_layout(sc.chain_blocks(channel), p_offset)
+
+
+def v_max_of(sc: S.Scenario) -> float:
+    """The saturation level of a chain whose first block saturates (``inf`` otherwise)."""
+    blocks = sc.actuator_list()
+    if blocks and isinstance(blocks[0], S.SaturationAct):
+        return float(blocks[0].block_params(0)["v_max"])
+    return math.inf
 
 
 def signal_names(n: int, plant_states: list[str]) -> list[str]:
@@ -70,7 +73,7 @@ def signal_names(n: int, plant_states: list[str]) -> list[str]:
             + plant_states)
 
 
-def pack_chen2016(sc: S.Scenario, plant_override: tuple[int, list[float], list[float],
+def pack_chen2016(sc: S.Scenario, plant_override: tuple[Any, list[float], list[float],
                   list[str]] | None = None) -> Packed:
     """Pack a P1 scenario.
 
@@ -79,13 +82,13 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[int, list[float], list[f
     sc : Scenario
         A validated scenario with a ``chen2016`` controller.
     plant_override : tuple, optional
-        ``(kind, block, x0, state_names)`` replacing the scenario's plant (Python plants).
+        ``(function, block, x0, state_names)`` replacing the scenario's plant (Python
+        plants: ``function`` is then the plant object its interpreted kernel calls).
     """
     c = sc.controller
     n = sc.plant.order
-    kind, pblock, x0p, pnames = plant_override or plant_block(sc.plant)
+    plant_fn, pblock, x0p, pnames = plant_override or plant_block(sc.plant)
     ref = reference_of(sc.reference)
-    act_kind, vmax = actuator_block(sc.actuator)
     inputs = sc.nn_inputs()
     q = len(inputs)
     lam = 0.0 if c.scheme == "S3" else c.lambda_  # S3: no integral term (spec §1.6)
@@ -95,29 +98,40 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[int, list[float], list[f
     pb = ParamBuilder()
     p_off, p_len = pb.add(pblock)
     r_off, r_len = pb.add(ref.block())
-    a_off, _ = pb.add([vmax])
     c_off, c_len = pb.add(cp)
+    chain = chain_of(sc, 0, pb.size)
+    pb.add(chain.p_block)
     nxp = len(x0p)
     nx = nxp + xc_size(n, q)
     w0 = np.broadcast_to(np.asarray(c.W0, dtype=float), (q,)) if use_nn else np.zeros(q)
     xc0 = np.concatenate([[0.0], np.zeros(n - 1), w0, [c.eps_hat0]])
     x0 = np.concatenate([np.asarray(x0p, dtype=float), xc0])
     sig = signal_names(n, pnames)
-    ip = np.zeros(fam.I_CODES + q, dtype=np.int64)
+    ip = np.zeros(fam.I_CODES + q + len(chain.ip_words), dtype=np.int64)
     ip[IP_FAMILY] = FAMILY_CHEN2016
     ip[IP_NX] = nx
-    ip[IP_NM] = 1
+    ip[IP_NM] = fam.M_CHAIN + chain.mem_size
     ip[IP_NSIG] = len(sig)
     ip[IP_CTRL_LO] = nxp
     ip[IP_CTRL_HI] = nx
-    ip[IP_NW] = fam.work_size(n, q, nx, nxp)
-    ip[IP_HEADER:fam.I_CODES] = [n, nxp, kind, p_off, p_len, ref.kind, r_off, r_len, act_kind,
-                                 a_off, c_off, c_len, q, int(use_nn), int(c.robust_term)]
-    ip[fam.I_CODES:] = [SIGNAL_CODES[s] for s in inputs]
+    ip[IP_NW] = fam.work_size(n, q, nx, nxp, chain.mem_size)
+    ip[IP_PLANT_FN] = getattr(plant_fn, "address", 0)
+    ip[IP_HEADER:fam.I_CODES] = [n, nxp, p_off, p_len, ref.kind, r_off, r_len, fam.I_CODES + q,
+                                 int(ip[IP_NW]) - chain.mem_size, c_off, c_len, q,
+                                 int(use_nn), int(c.robust_term)]
+    ip[fam.I_CODES:fam.I_CODES + q] = [SIGNAL_CODES[s] for s in inputs]
+    ip[fam.I_CODES + q:] = chain.ip_words
     assert aux_size(n) == 3 * n + 1
     states = (pnames + ["int_e"] + [f"beta{i}" for i in range(2, n + 1)]
               + [f"W{k + 1}" for k in range(q)] + ["eps_hat"])
-    return Packed(p=pb.array(), ip=ip, x0=x0, m0=np.zeros(1), state_names=states,
+    m0 = np.concatenate([[0.0, 0.0], np.asarray(chain.mem0, dtype=float)])
+    return Packed(p=pb.array(), ip=ip, x0=x0, m0=m0, state_names=states,
+                  has_memory=chain.mem_size > 0,
+                  functions={IP_PLANT_FN: plant_fn} if hasattr(plant_fn, "address") else {},
                   signal_names=sig, metric_signals=["e", "v"],
                   extra={"order": n, "nn_inputs": inputs, "scheme": c.scheme,
-                         "lambda_used": lam, "v_max": vmax})
+                         "lambda_used": lam, "v_max": v_max_of(sc),
+                         "actuator_chain": list(chain.kinds),
+                         "describe_index": lambda code, i: (
+                             f"actuator chain ({', '.join(chain.kinds)}): an ode backlash step "
+                             "beyond its stability limit")})

@@ -59,6 +59,7 @@ import math
 
 import numpy as np
 
+from dynsurf.blocks.actuator_chain import chain_commit, chain_eval
 from dynsurf.blocks.controller_liu2016 import (
     A_ETA,
     A_NN,
@@ -76,12 +77,6 @@ from dynsurf.blocks.controller_liu2016 import (
     liu_law_input,
 )
 from dynsurf.blocks.hot import njit_norc
-from dynsurf.blocks.hysteresis import (
-    backlash_ode_step,
-    backlash_ode_step_ok,
-    backlash_ode_stiffness,
-    backlash_step,
-)
 from dynsurf.blocks.performance import (
     PPC_ABOVE,
     PPC_INSIDE,
@@ -91,15 +86,17 @@ from dynsurf.blocks.performance import (
     ppc_margins,
     ppc_transform,
 )
-from dynsurf.blocks.plants_mimo import mimo_deriv, mimo_gd
+from dynsurf.blocks.plants_mimo import strict_feedback_rate
 from dynsurf.blocks.rbf import rbf_basis_at, rbf_basis_lattice_at, rbf_denominator
 from dynsurf.blocks.references import reference_eval
+from dynsurf.core.fnptr import SF_D, SF_F, SF_G, call_plant
 from dynsurf.engine.kernel import runtime_flag
 from dynsurf.engine.layout import (
     BOUND_VIOLATION,
     DIVERGED,
     INVALID_STEP,
     IP_HEADER,
+    IP_PLANT_FN,
     OK,
     SINGULAR,
 )
@@ -107,25 +104,23 @@ from dynsurf.engine.layout import (
 # family ip offsets
 I_M = IP_HEADER + 0
 I_NXP = IP_HEADER + 1
-I_PLANT_KIND = IP_HEADER + 2
-I_PLANT_OFF = IP_HEADER + 3
-I_PLANT_LEN = IP_HEADER + 4
-I_VARIANT = IP_HEADER + 5
-I_PPC = IP_HEADER + 6
-I_LITERAL = IP_HEADER + 7
-I_SIGN19 = IP_HEADER + 8
-I_SIGN39 = IP_HEADER + 9
-I_HYST_ODE = IP_HEADER + 10
-I_XHAT1_Z = IP_HEADER + 11
-I_W_G = IP_HEADER + 12  # work offsets: g, d, f (nxp each), u, v (m each)
-I_W_D = IP_HEADER + 13
-I_W_F = IP_HEADER + 14
-I_W_U = IP_HEADER + 15
-I_W_V = IP_HEADER + 16
-I_W_CACHE = IP_HEADER + 17  # [valid, t, use_held, x (nx), dx (nx)] of the last step_end
-I_W_DX = IP_HEADER + 18  # derivative scratch (nx) for evaluations outside rhs
-I_W_TIME = IP_HEADER + 19  # [valid, t] of the per-time values (y_d, ς) in the PPC blocks
-I_SUB = IP_HEADER + 20  # per-subsystem table starts here
+I_PLANT_OFF = IP_HEADER + 2  # the plant function's address is the header's IP_PLANT_FN
+I_PLANT_LEN = IP_HEADER + 3
+I_VARIANT = IP_HEADER + 4
+I_PPC = IP_HEADER + 5
+I_LITERAL = IP_HEADER + 6
+I_SIGN19 = IP_HEADER + 7
+I_SIGN39 = IP_HEADER + 8
+I_XHAT1_Z = IP_HEADER + 9
+I_W_G = IP_HEADER + 10  # work offsets: g, d, f (nxp each), u, v (m each)
+I_W_D = IP_HEADER + 11
+I_W_F = IP_HEADER + 12
+I_W_U = IP_HEADER + 13
+I_W_V = IP_HEADER + 14
+I_W_CACHE = IP_HEADER + 15  # [valid, t, use_held, x (nx), dx (nx)] of the last step_end
+I_W_DX = IP_HEADER + 16  # derivative scratch (nx) for evaluations outside rhs
+I_W_TIME = IP_HEADER + 17  # [valid, t] of the per-time values (y_d, ς) in the PPC blocks
+I_SUB = IP_HEADER + 18  # per-subsystem table starts here
 
 #: ``w[0 : max(3, widest network input)]`` is scratch: the output of ``reference_eval`` and
 #: ``ppc_transform``, then the input vector of each RBF network.
@@ -142,7 +137,7 @@ S_REFK = 6
 S_REFO = 7
 S_REFL = 8
 S_PPC = 9  # p offset of [ς_0, ς_∞, l, δ, M, M̄, η_0]
-S_HYS = 10  # p offset of [c, ξ, B, ode_limit]
+S_CHAIN = 10  # ip offset of the actuator chain of this channel (blocks/actuator_chain.py)
 S_AUX = 11  # w offset of the law's aux
 S_YREF = 12  # w offset of (y_d, ẏ_d, ÿ_d)
 S_PPCW = 13  # w offset of the PPC block (PW entries)
@@ -150,7 +145,9 @@ S_TH = 14  # w offset of θ (Σ N_i)
 S_NET = 15  # ip offset of the n network entries
 S_NNOFF = 16  # ip offset of the n + 1 cumulative node counts
 S_SIG = 17  # first recorded signal of this subsystem
-SUB_STRIDE = 18
+S_CHMEM = 18  # m offset of the chain's memory
+S_CHCAND = 19  # w offset of the chain's candidate memory
+SUB_STRIDE = 20
 
 # network entry
 NET_NODES = 0
@@ -167,8 +164,8 @@ PW_E, PW_RHO, PW_RHO_DOT, PW_Z1, PW_R, PW_H, PW_LOWER, PW_UPPER, PW_MARGIN = ran
 PW = 9
 
 # step memory per subsystem
-M_U, M_V, M_VHELD, M_GUARD, M_MIN, M_TMIN, M_MINREL, M_TVIOL = range(8)
-MS = 8
+M_VHELD, M_GUARD, M_MIN, M_TMIN, M_MINREL, M_TVIOL = range(6)
+MS = 6
 
 #: Names of the per-subsystem base signals, in the order :func:`signals` writes them (each
 #: followed by the subsystem number).
@@ -202,14 +199,16 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
     wd = ip[I_W_D]
     wu = ip[I_W_U]
     wv = ip[I_W_V]
-    mimo_gd(ip[I_PLANT_KIND], t, x, p[po : po + ip[I_PLANT_LEN]], w[wg : wg + nxp],
-            w[wd : wd + nxp])  # g, d known to the controller (spec §3.5)
+    # g, d known to the controller (spec §3.5), from the plant's compiled function
+    pp = p[po : po + ip[I_PLANT_LEN]]
+    uu = w[wu : wu + nsub]
+    call_plant(ip[IP_PLANT_FN], SF_G, t, x, uu, pp, w[wg : wg + nxp])
+    call_plant(ip[IP_PLANT_FN], SF_D, t, x, uu, pp, w[wd : wd + nxp])
     variant = ip[I_VARIANT]
     ppc_on = ip[I_PPC] != 0
     literal = ip[I_LITERAL] != 0
     sign19 = float(ip[I_SIGN19])
     sign39 = float(ip[I_SIGN39])
-    ode = ip[I_HYST_ODE] != 0
     xhat1_z = ip[I_XHAT1_Z] != 0
     tk = m[nsub * MS]
     # the functions of t alone (references, eq. 4) are kept per time: RK4 stages 2 and 3 share
@@ -289,20 +288,12 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
         if st != OK:
             return _stop(info, SINGULAR, t, float(j + 1), w[ao + AUX_ETA_N])
         v = m[j * MS + M_VHELD] if use_held else w[ao + AUX_V]
-        hs = ip[sb + S_HYS]
-        uk = m[j * MS + M_U]
-        vk = m[j * MS + M_V]
-        if ode and not jump:
-            # spec §3.9: the explicit step is refused when ξ|v − v_k| passes RK4's limit (the
-            # linear factor over a (partial) step does not depend on its length)
-            if not backlash_ode_step_ok(vk, v, p[hs + 1], p[hs + 3]):
-                return _stop(info, INVALID_STEP, t, float(j + 1),
-                             backlash_ode_stiffness(vk, v, p[hs + 1]))
-            hstep = t - tk
-            u = uk if hstep <= 0.0 else backlash_ode_step(uk, vk, v, hstep, p[hs], p[hs + 1],
-                                                          p[hs + 2])  # eq. 2, spec §3.2
-        else:
-            u = backlash_step(uk, vk, v, p[hs], p[hs + 1], p[hs + 2])  # eq. 3, spec §3.9
+        # the actuator chain from v_j to the plant input u_j (P2: the backlash-like
+        # hysteresis, eqs. 2-3, exact closed form or the checked ODE step; spec §3.9)
+        u, code, value = chain_eval(v, t - tk, jump, p, ip, ip[sb + S_CHAIN], m,
+                                    ip[sb + S_CHMEM], w, ip[sb + S_CHCAND])
+        if code != OK:
+            return _stop(info, INVALID_STEP, t, float(j + 1), value)
         w[wu + j] = u
         w[wv + j] = v
         liu_law_input(n, w, wg + xo, u, variant, dx, co)
@@ -323,9 +314,20 @@ def _rhs_core(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
         for k in range(nxp, x.size):
             dx[k] = 0.0
     po = ip[I_PLANT_OFF]
-    mimo_deriv(ip[I_PLANT_KIND], t, x, w[ip[I_W_U] : ip[I_W_U] + ip[I_M]],
-               p[po : po + ip[I_PLANT_LEN]], w[ip[I_W_G] : ip[I_W_G] + nxp],
-               w[ip[I_W_D] : ip[I_W_D] + nxp], w[ip[I_W_F] : ip[I_W_F] + nxp], dx)
+    wu = ip[I_W_U]
+    wf = ip[I_W_F]
+    wg = ip[I_W_G]
+    wd = ip[I_W_D]
+    call_plant(ip[IP_PLANT_FN], SF_F, t, x, w[wu : wu + ip[I_M]], p[po : po + ip[I_PLANT_LEN]],
+               w[wf : wf + nxp])
+    for j in range(ip[I_M]):
+        sb = I_SUB + j * SUB_STRIDE
+        n = ip[sb + S_N]
+        xo = ip[sb + S_XOFF]
+        for i in range(n):
+            k = xo + i
+            drive = x[k + 1] if i < n - 1 else w[wu + j]
+            dx[k] = strict_feedback_rate(w[wf + k], w[wd + k], w[wg + k], drive)  # eq. 1
     return OK
 
 
@@ -362,9 +364,10 @@ def _track(t: float, m: np.ndarray, ip: np.ndarray, w: np.ndarray, first: bool) 
 
 @njit_norc
 def _commit(m: np.ndarray, ip: np.ndarray, w: np.ndarray) -> None:
+    """Commit every channel's actuator-chain memory (evaluated at the accepted point)."""
     for j in range(ip[I_M]):
-        m[j * MS + M_U] = w[ip[I_W_U] + j]
-        m[j * MS + M_V] = w[ip[I_W_V] + j]
+        sb = I_SUB + j * SUB_STRIDE
+        chain_commit(ip, ip[sb + S_CHAIN], m, ip[sb + S_CHMEM], w, ip[sb + S_CHCAND])
 
 
 @njit_norc

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.blocks import plants_mimo
+from dynsurf.blocks.actuator_chain import chain_layout
 from dynsurf.blocks.controller_liu2016 import (
     CORRECTED,
     PRINTED,
@@ -17,6 +17,7 @@ from dynsurf.blocks.controller_liu2016 import (
     xc_offsets,
     xc_size,
 )
+from dynsurf.blocks.hysteresis import RK4_REAL_STABILITY_LIMIT
 from dynsurf.blocks.performance import ppc_bounds
 from dynsurf.blocks.rbf import lattice_block
 from dynsurf.engine.layout import (
@@ -31,29 +32,32 @@ from dynsurf.engine.layout import (
     IP_NSIG,
     IP_NW,
     IP_NX,
+    IP_PLANT_FN,
     SINGULAR,
 )
 from dynsurf.engine.packing import Packed, ParamBuilder
 from dynsurf.loops import liu2016 as fam
 from dynsurf.loops.chen2016_pack import reference_of
+from dynsurf.plants.analysis import p2_program
+from dynsurf.plants.codegen import compile_program
 from dynsurf.scenarios import schema as S
 
 
-def plant_block(spec: S.CoupledMimoPlant | S.Liu2016Eq60Plant
-                ) -> tuple[int, np.ndarray, list[float], list[int]]:
-    """Kind, parameter block, flat initial state and orders of a MIMO plant."""
-    if isinstance(spec, S.Liu2016Eq60Plant):
-        x0 = [v for row in spec.x0 for v in row]
-        return plants_mimo.LIU2016_EQ60, spec.block(), x0, spec.orders
-    return plants_mimo.COUPLED_TERMS, spec.block(), spec.x0, spec.orders
+def plant_block(spec: S.ExprPlant) -> tuple[Any, list[float], list[float], list[int]]:
+    """Compiled function, parameter block, flat initial state and orders of a MIMO plant."""
+    compiled = compile_program(p2_program(spec))
+    return compiled, [float(v) for v in spec.params.values()], list(spec.x0), spec.orders
 
 
-def signal_names(orders: list[int], nets: list[list[int]]) -> list[str]:
+def signal_names(orders: list[int], nets: list[list[int]],
+                 states: list[str] | None = None) -> list[str]:
     """Recorded signals, in the order :func:`dynsurf.loops.liu2016.signals` writes them.
 
-    ``nets[j]`` lists the steps (1-based) of subsystem ``j + 1`` that have a network.
+    ``nets[j]`` lists the steps (1-based) of subsystem ``j + 1`` that have a network;
+    ``states`` are the plant's state names (default ``x<j>_<i>``).
     """
     out: list[str] = []
+    heads = np.cumsum([0, *orders]).tolist()
     for j, n in enumerate(orders, start=1):
         out += [b.format(j=j) if "{j}" in b else f"{b}{j}" for b in fam.BASE_SIGNALS]
         for i in range(1, n + 1):
@@ -62,7 +66,8 @@ def signal_names(orders: list[int], nets: list[list[int]]) -> list[str]:
         for i in range(2, n + 1):
             out += [f"xc{j}_{i}", f"xd{j}_{i}", f"xc_dot{j}_{i}"]
         out += [f"W_norm{j}_{i}" for i in nets[j - 1]]
-        out += [f"x{j}_{i}" for i in range(1, n + 1)]
+        out += (list(states[heads[j - 1] : heads[j]]) if states is not None
+                else [f"x{j}_{i}" for i in range(1, n + 1)])
     return out
 
 
@@ -116,9 +121,7 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
     """
     c = sc.controller
     assert isinstance(c, S.Liu2016Controller)
-    act = sc.actuator
-    assert isinstance(act, S.BacklashAct)
-    kind, pblock, x0p, orders = plant_block(sc.plant)
+    plant_fn, pblock, x0p, orders = plant_block(sc.plant)
     nsub = len(orders)
     nxp = sum(orders)
     refs = [reference_of(r) for r in sc.subsystem_references()]
@@ -128,8 +131,8 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
     subs: list[dict[str, Any]] = []
     xoff = 0
     for j, (sub, n) in enumerate(zip(c.subsystems, orders, strict=True)):
-        hy = sc.hysteresis(j)
-        c_bar = sub.c_bar if sub.c_bar is not None else hy["c"]  # spec §3.7 item 14: c̄ = c
+        # spec §3.7 item 14: c̄ = c of the chain's backlash unless given (the schema checks)
+        c_bar = sub.c_bar if sub.c_bar is not None else sc.chain_c(j)
         cp = cp_block(list(sub.k), list(sub.alpha), sub.per_step("gamma"), sub.per_step("tau"),
                       sub.per_step("beta"), sub.per_step("leakage"), sub.mu, c_bar, c.eps_eta,
                       c.eta_tol)
@@ -141,8 +144,10 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
         m_lo, m_hi = ppc_bounds(e0, sub.ppc.delta)  # eqs. 5-6: bounds from the sign of e(0)
         ppc_off, _ = pb.add([sub.ppc.rho0, sub.ppc.rho_inf, sub.ppc.l, sub.ppc.delta, m_lo, m_hi,
                              sub.eta0])
-        limit = act.ode_limit
-        hys_off, _ = pb.add([hy["c"], hy["xi"], hy["B"], limit])
+        chain = chain_layout(sc.chain_blocks(j), pb.size, "actuator")
+        if chain.p_block:
+            pb.add(chain.p_block)
+        limit = next(iter(chain.ode_limits.values()), RK4_REAL_STABILITY_LIMIT)
         nets: list[dict[str, Any] | None] = [None] * n
         for net in sub.networks:
             if net.step == 1 and not c.step1_nn:
@@ -154,19 +159,19 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
             lat_off = -1 if lat is None else pb.add(lat)[0]
             nodes = centres.shape[0]
             w0 = np.broadcast_to(np.asarray(net.W0, dtype=float), (nodes,)).copy()
-            codes = [plants_mimo.var_code(name, orders) for name in net.inputs]
+            codes = [sc.plant.signal_index(name) for name in net.inputs]
             nets[net.step - 1] = {"nodes": nodes, "dim": len(net.inputs), "centres": c_off,
                                   "width": w_off, "tss": int(net.two_sigma_sq), "lat": lat_off,
                                   "codes": codes,
                                   "W0": w0, "inputs": list(net.inputs)}
         nodes = [0 if nt is None else nt["nodes"] for nt in nets]
         subs.append({"n": n, "xoff": xoff, "cp": (cp_off, cp_len), "ref": (ref.kind, r_off, r_len),
-                     "ppc": ppc_off, "hys": hys_off, "nets": nets, "nodes": nodes,
+                     "ppc": ppc_off, "chain": chain, "nets": nets, "nodes": nodes,
                      "bounds": (m_lo, m_hi), "sub": sub, "limit": limit})
         xoff += n
     # state layout: plant, then each subsystem's controller
     x0_parts = [np.asarray(x0p, dtype=float)]
-    states = [f"x{j}_{i}" for j, n in enumerate(orders, start=1) for i in range(1, n + 1)]
+    states = list(sc.plant.states)
     coff = nxp
     for j, sd in enumerate(subs, start=1):
         n = sd["n"]
@@ -211,9 +216,14 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
         sd["yref"] = take(3)
         sd["ppcw"] = take(fam.PW)
         sd["th"] = take(sum(sd["nodes"]))
+        sd["cand"] = take(sd["chain"].mem_size)
+    m_base = nsub * fam.MS + 1
+    for sd in subs:
+        sd["mo"] = m_base
+        m_base += sd["chain"].mem_size
     # integer layout
     nets_steps = [[i + 1 for i, nt in enumerate(sd["nets"]) if nt is not None] for sd in subs]
-    sig = signal_names(orders, nets_steps)
+    sig = signal_names(orders, nets_steps, list(sc.plant.states))
     tail: list[int] = []
     tail_base = fam.I_SUB + nsub * fam.SUB_STRIDE
     sub_rows: list[list[int]] = []
@@ -243,7 +253,10 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
         row[fam.S_CP], row[fam.S_CPLEN] = sd["cp"]
         row[fam.S_REFK], row[fam.S_REFO], row[fam.S_REFL] = sd["ref"]
         row[fam.S_PPC] = sd["ppc"]
-        row[fam.S_HYS] = sd["hys"]
+        row[fam.S_CHAIN] = tail_base + len(tail)
+        tail += sd["chain"].ip_words
+        row[fam.S_CHMEM] = sd["mo"]
+        row[fam.S_CHCAND] = sd["cand"]
         row[fam.S_AUX] = sd["aux"]
         row[fam.S_YREF] = sd["yref"]
         row[fam.S_PPCW] = sd["ppcw"]
@@ -257,26 +270,25 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
     ip = np.zeros(tail_base + len(tail), dtype=np.int64)
     ip[IP_FAMILY] = FAMILY_LIU2016
     ip[IP_NX] = nx
-    ip[IP_NM] = nsub * fam.MS + 1
+    ip[IP_NM] = m_base
     ip[IP_NSIG] = len(sig)
     ip[IP_CTRL_LO] = nxp
     ip[IP_CTRL_HI] = nx
     ip[IP_NW] = wpos
-    head = [nsub, nxp, kind, p_off, p_len, PRINTED if c.variant == "printed" else CORRECTED,
+    ip[IP_PLANT_FN] = plant_fn.address
+    head = [nsub, nxp, p_off, p_len, PRINTED if c.variant == "printed" else CORRECTED,
             int(c.ppc), int(c.law == "literal"), 1 if c.sign_eq19 == "proof" else -1,
-            1 if c.sign_eq39 == "proof" else -1, int(act.mode == "ode"),
-            int(c.xhat1_init == "z"), w_g, w_d, w_f, w_u, w_v, w_cache, w_dx, w_time]
+            1 if c.sign_eq39 == "proof" else -1, int(c.xhat1_init == "z"), w_g, w_d, w_f,
+            w_u, w_v, w_cache, w_dx, w_time]
     assert len(head) == fam.I_SUB - IP_HEADER
     ip[IP_HEADER : fam.I_SUB] = head
     for j, row in enumerate(sub_rows):
         ip[fam.I_SUB + j * fam.SUB_STRIDE : fam.I_SUB + (j + 1) * fam.SUB_STRIDE] = row
     ip[tail_base:] = tail
-    m0 = np.zeros(nsub * fam.MS + 1)
-    for j in range(nsub):
-        hy = sc.hysteresis(j)
-        m0[j * fam.MS + fam.M_U] = hy["u0"]
-        m0[j * fam.MS + fam.M_V] = hy["v0"]
+    m0 = np.zeros(m_base)
+    for j, sd in enumerate(subs):
         m0[j * fam.MS + fam.M_TVIOL] = -1.0
+        m0[sd["mo"] : sd["mo"] + sd["chain"].mem_size] = sd["chain"].mem0
     metric = ([f"e{j}" for j in range(1, nsub + 1)] + [f"v{j}" for j in range(1, nsub + 1)]
               + [f"u{j}" for j in range(1, nsub + 1)])
     extra: dict[str, Any] = {
@@ -284,7 +296,9 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
         "law": c.law if c.variant == "printed" else "corrected (spec §3.9)",
         "eps_eta": c.eps_eta, "eta_tol": c.eta_tol, "sign_eq19": c.sign_eq19,
         "sign_eq39": c.sign_eq39, "step1_nn": c.step1_nn, "xhat1_init": c.xhat1_init,
-        "hysteresis_mode": act.mode, "ode_limit": act.ode_limit, "orders": list(orders),
+        "actuator_chain": list(subs[0]["chain"].kinds),
+        "hysteresis_mode": next((md for md in subs[0]["chain"].modes if md), None),
+        "ode_limit": subs[0]["limit"], "orders": list(orders),
         "bounds_M": [list(sd["bounds"]) for sd in subs],
         "nn_inputs": {f"{j + 1}_{i + 1}": nt["inputs"] for j, sd in enumerate(subs)
                       for i, nt in enumerate(sd["nets"]) if nt is not None},
@@ -292,4 +306,5 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
                                     [sd["limit"] for sd in subs]),
     }
     return Packed(p=pb.array(), ip=ip, x0=x0, m0=m0, state_names=states, signal_names=sig,
-                  metric_signals=metric, has_memory=True, extra=extra)
+                  metric_signals=metric, has_memory=True, functions={IP_PLANT_FN: plant_fn},
+                  extra=extra)

@@ -55,11 +55,10 @@ def _loc(loc: tuple[Any, ...]) -> str:
     for part in loc:
         if isinstance(part, int):
             out += f"[{part}]"
-        elif part in {"spring_mass_damper", "flexible_joint", "canonical_linear", "sinusoids",
-                      "step", "piecewise_linear", "chen2016_trapezoid", "saturation",
-                      "smooth_saturation", "none", "backlash_hysteresis", "chen2016",
-                      "liu2016", "liu2016_mimo", "python", "liu2016_eq60",
-                      "coupled_mimo"} or str(part).startswith("function-"):
+        elif part in {"expr", "sinusoids", "step", "piecewise_linear", "chen2016_trapezoid",
+                      "saturation", "smooth_saturation", "none", "backlash_hysteresis",
+                      "dead_zone", "rate_limit", "lag", "chen2016", "liu2016", "python"
+                      } or str(part).startswith("function-"):
             continue  # discriminator tags pydantic adds to the location
         else:
             out += f".{part}" if out else str(part)
@@ -79,6 +78,9 @@ def format_validation_error(err: ValidationError, src: str) -> str:
         msg = e["msg"].removeprefix("Value error, ")
         if "input" in e and kind not in ("model_type",) and not isinstance(e["input"], dict):
             msg += f" (got {e['input']!r})"
+    lead = re.match(r"([A-Za-z_][\w.\[\]]*): (.*)$", msg)
+    if field == "(top level)" and lead:  # a model-level check that names its own field
+        field, msg = lead.group(1), lead.group(2)
     more = len(err.errors()) - 1
     tail = f" [+{more} more]" if more > 0 else ""
     return f"{src}: field {field}: {msg}{tail}"

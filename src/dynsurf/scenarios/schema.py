@@ -9,7 +9,9 @@ chosen for something a paper leaves open carries its rationale in the file itsel
 
 from __future__ import annotations
 
+import functools
 import math
+from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
@@ -124,80 +126,248 @@ ReferenceSpec = Annotated[
 
 
 # ----------------------------------------------------------------------------- actuators
-class SaturationAct(_Strict):
+# One block of the actuator chain between the controller's u and the plant's input
+# (blocks/actuator_chain.py).  Every parameter is a scalar (all channels) or a list with one
+# value per plant input (MIMO).
+ChanFloat = FiniteFloat | list[FiniteFloat]
+ChanPos = PosFloat | list[PosFloat]
+
+
+class _ActBlock(_Strict):
+    def block_params(self, j: int) -> dict[str, Any]:
+        """Parameters of channel ``j`` (0-based) for :func:`~dynsurf.blocks.actuator_chain
+        .chain_layout`."""
+        out: dict[str, Any] = {}
+        for name, val in self.model_dump(exclude={"type"}, exclude_none=True).items():
+            out[name] = val[j] if isinstance(val, list) else val
+        return out
+
+    def list_lengths(self) -> dict[str, int]:
+        """The fields given as lists, with their lengths."""
+        return {name: len(val) for name, val in self.model_dump(exclude={"type"}).items()
+                if isinstance(val, list)}
+
+
+class SaturationAct(_ActBlock):
+    """Hard saturation (P1 eq. 2) or its tanh model (eq. 13), symmetric or asymmetric."""
+
     type: Literal["saturation", "smooth_saturation"]
-    v_max: PosFloat
+    v_max: ChanFloat
+    v_min: ChanFloat | None = Field(None, description="lower limit; default −v_max")
 
 
-class NoAct(_Strict):
+class NoAct(_ActBlock):
     type: Literal["none"]
 
 
-class BacklashAct(_Strict):
+class BacklashAct(_ActBlock):
     """Backlash-like hysteresis (P2 eqs. 2–3), one per subsystem (lists) or shared (scalars)."""
 
     type: Literal["backlash_hysteresis"]
-    c: PosFloat | list[PosFloat]
-    xi: PosFloat | list[PosFloat]
-    B: FiniteFloat | list[FiniteFloat]
+    c: ChanPos
+    xi: ChanPos
+    B: ChanFloat
     mode: Literal["closed_form", "ode"] = "closed_form"
-    u0: FiniteFloat | list[FiniteFloat] = 0.0
-    v0: FiniteFloat | list[FiniteFloat] = 0.0
+    u0: ChanFloat = 0.0
+    v0: ChanFloat = 0.0
     ode_limit: PosFloat = 2.785
 
 
-ActuatorSpec = Annotated[SaturationAct | NoAct | BacklashAct, Field(discriminator="type")]
+class DeadZoneAct(_ActBlock):
+    """Dead zone: ``m_r(u − b_r)`` above ``b_r``, ``m_l(u − b_l)`` below ``b_l``, else 0."""
+
+    type: Literal["dead_zone"]
+    m: ChanPos | None = None
+    b: ChanFloat | None = None
+    m_l: ChanPos | None = None
+    b_l: ChanFloat | None = None
+    m_r: ChanPos | None = None
+    b_r: ChanFloat | None = None
+
+
+class RateLimitAct(_ActBlock):
+    """Rate limit ``|u̇| ≤ rate`` (exact over each step for a held input)."""
+
+    type: Literal["rate_limit"]
+    rate: ChanPos
+    y0: ChanFloat = 0.0
+
+
+class LagAct(_ActBlock):
+    """First-order lag ``T ẏ + y = u`` (exact over each step for a held input)."""
+
+    type: Literal["lag"]
+    T: ChanPos
+    y0: ChanFloat = 0.0
+
+
+ActuatorSpec = Annotated[SaturationAct | NoAct | BacklashAct | DeadZoneAct | RateLimitAct
+                         | LagAct, Field(discriminator="type")]
 
 
 # ----------------------------------------------------------------------------- plants
-class SpringMassDamper(_Strict):
-    """P1 eqs. 65–66."""
+@functools.lru_cache(maxsize=4096)
+def _parse(source: str, names: tuple[str, ...], field: str) -> Any:
+    from dynsurf.plants.expr import parse
 
-    type: Literal["spring_mass_damper"]
-    m: PosFloat
-    c: NonNegFloat
-    k: NonNegFloat
-    disturbance_amplitude: FiniteFloat = 0.1
-    disturbance_omega: FiniteFloat = 2 * math.pi
-    x0: Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)] = [0.0, 0.0]
-
-    @property
-    def order(self) -> int:
-        return 2
+    return parse(source, names, field)
 
 
-class FlexibleJoint(_Strict):
-    """P1 eqs. 67–69."""
+class StrictFeedbackParts(_Strict):
+    """The parts of P2's strict-feedback form (eq. 1), one expression per state.
 
-    type: Literal["flexible_joint"]
-    MgL: FiniteFloat
-    I: PosFloat  # noqa: E741
-    J: PosFloat
-    K: PosFloat
-    x0: Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)] = [0.0] * 4
+    ``ẋ_{j,i} = f_{j,i} + d_{j,i} + g_{j,i}·x_{j,i+1}`` (``i < n_j``) and
+    ``ẋ_{j,n_j} = f_{j,n_j} + d_{j,n_j} + g_{j,n_j}·u_j``: ``f`` may depend on every state and
+    on the inputs of earlier subsystems, ``g`` and ``d`` on ``t``, the states and the
+    parameters only (P2's controller evaluates them, spec §3.5).
+    """
 
-    @property
-    def order(self) -> int:
-        return 4
+    f: list[str]
+    g: list[str]
+    d: list[str] | None = Field(None, description="default: zero")
+
+    def d_or_zero(self, n: int) -> list[str]:
+        """``d``, or ``"0"`` for every state."""
+        return list(self.d) if self.d is not None else ["0"] * n
 
 
-class CanonicalLinear(_Strict):
-    """``z^(n) = −Σ a_i z_i + b v`` of any order ``n = len(a)``."""
+@dataclass(frozen=True)
+class ParsedPlant:
+    """The validated expression trees of an :class:`ExprPlant` (see :mod:`dynsurf.plants.expr`)."""
 
-    type: Literal["canonical_linear"]
-    a: Annotated[list[FiniteFloat], Field(min_length=2, max_length=9)]
-    b: PosFloat = 1.0
-    x0: list[FiniteFloat] | None = None
+    f: tuple[Any, ...] | None
+    outputs: tuple[Any, ...]
+    z: tuple[Any, ...] | None
+    sf_f: tuple[Any, ...]
+    sf_g: tuple[Any, ...]
+    sf_d: tuple[Any, ...]
+    drive: tuple[str, ...]
+
+
+class ExprPlant(_Strict):
+    """A plant written as equations (the one plant language of dynsurf, docs/plants.md).
+
+    ``f`` gives ``ẋ = f(t, x, inputs)`` one expression per state; or ``strict_feedback`` gives
+    P2's parts ``f``, ``g``, ``d``.  Expressions use the declared names, ``t``, ``pi``,
+    ``+ - * / **`` and the functions of :data:`dynsurf.plants.expr.FUNCTIONS`; they are
+    parsed through a whitelist and never executed.  ``outputs`` are ``y`` (MIMO: ``y_j``,
+    the first state of subsystem ``j``); ``z`` optionally gives P1's canonical coordinates
+    (otherwise derived, and checked when given).
+    """
+
+    type: Literal["expr"]
+    states: Annotated[list[str], Field(min_length=1, max_length=64)]
+    inputs: Annotated[list[str], Field(min_length=1, max_length=9)]
+    outputs: Annotated[list[str], Field(min_length=1, max_length=9)]
+    params: dict[str, FiniteFloat] = Field(default_factory=dict)
+    f: list[str] | None = None
+    strict_feedback: StrictFeedbackParts | None = None
+    z: list[str] | None = None
+    x0: list[FiniteFloat]
+    description: str = ""
 
     @model_validator(mode="after")
-    def _check(self) -> CanonicalLinear:
-        if self.x0 is not None and len(self.x0) != len(self.a):
-            raise ValueError(f"x0 must have len(a) = {len(self.a)} entries (got {len(self.x0)})")
+    def _check(self) -> ExprPlant:
+        from dynsurf.plants.expr import check_name
+
+        seen: dict[str, str] = {}
+        for group in ("states", "inputs", "params"):
+            for name in getattr(self, group):
+                check_name(name, f"plant.{group}")
+                if name in seen:
+                    raise ValueError(f"plant.{group}: name {name!r} is already declared in "
+                                     f"plant.{seen[name]}")
+                seen[name] = group
+        nx = len(self.states)
+        if len(self.x0) != nx:
+            raise ValueError(f"plant.x0 needs one value per state ({nx}, got {len(self.x0)})")
+        if (self.f is None) == (self.strict_feedback is None):
+            raise ValueError("plant: give exactly one of f (the full dynamics) or "
+                             "strict_feedback (P2's f, g, d)")
+        if len(self.outputs) != len(self.inputs):
+            raise ValueError(f"plant.outputs needs one output per input ({len(self.inputs)}, "
+                             f"got {len(self.outputs)})")
+        lists = {"f": self.f, "z": self.z}
+        if self.strict_feedback is not None:
+            sf = self.strict_feedback
+            lists.update({"strict_feedback.f": sf.f, "strict_feedback.g": sf.g,
+                          "strict_feedback.d": sf.d})
+        for name, val in lists.items():
+            if val is not None and name != "z" and len(val) != nx:
+                raise ValueError(f"plant.{name} needs one expression per state ({nx}: "
+                                 f"{', '.join(self.states)}; got {len(val)})")
+        if self.z is not None and len(self.z) != nx:
+            raise ValueError(f"plant.z needs one coordinate per state ({nx}, got "
+                             f"{len(self.z)})")
+        if self.strict_feedback is not None:
+            self.orders  # noqa: B018 - raises on outputs that are not subsystem heads
+        self.parsed()
         return self
+
+    def parsed(self) -> ParsedPlant:
+        """Every expression parsed (memoised per expression; raises one-line errors)."""
+        dyn = tuple(self.states) + tuple(self.inputs) + tuple(self.params)
+        static = tuple(self.states) + tuple(self.params)
+
+        def many(exprs: list[str] | None, names: tuple[str, ...], field: str) -> tuple[Any, ...]:
+            return tuple(_parse(e, names, f"{field}[{i}]") for i, e in enumerate(exprs or []))
+
+        f = many(self.f, dyn, "plant.f") if self.f is not None else None
+        outputs = many(self.outputs, static, "plant.outputs")
+        z = many(self.z, static, "plant.z") if self.z is not None else None
+        sf = self.strict_feedback
+        nx = len(self.states)
+        if sf is None:
+            return ParsedPlant(f, outputs, z, (), (), (), ())
+        drive: list[str] = []
+        heads = self.subsystem_heads()
+        for j, head in enumerate(heads):
+            end = heads[j + 1] if j + 1 < len(heads) else nx
+            drive += [self.states[k + 1] for k in range(head, end - 1)] + [self.inputs[j]]
+        return ParsedPlant(f, outputs, z, many(sf.f, dyn, "plant.strict_feedback.f"),
+                           many(sf.g, static, "plant.strict_feedback.g"),
+                           many(sf.d_or_zero(nx), static, "plant.strict_feedback.d"),
+                           tuple(drive))
+
+    def subsystem_heads(self) -> list[int]:
+        """State index of each output ``y_j = x_{j,1}`` (strict-feedback and MIMO plants)."""
+        heads = []
+        for j, y in enumerate(self.outputs):
+            if y not in self.states:
+                raise ValueError(f"plant.outputs[{j}]: {y!r} must be a state name for a "
+                                 f"strict-feedback or MIMO plant (y_j = x_j1; states: "
+                                 f"{', '.join(self.states)})")
+            heads.append(self.states.index(y))
+        if heads[0] != 0 or any(b <= a for a, b in zip(heads, heads[1:], strict=False)):
+            raise ValueError("plant.outputs: list each subsystem's first state in state order, "
+                             "the first being the first state (subsystem j's states follow "
+                             f"y_j; got {self.outputs} for states {self.states})")
+        return heads
+
+    @property
+    def orders(self) -> list[int]:
+        """Order ``n_j`` of every subsystem (from the positions of the outputs)."""
+        heads = self.subsystem_heads()
+        ends = heads[1:] + [len(self.states)]
+        return [b - a for a, b in zip(heads, ends, strict=True)]
 
     @property
     def order(self) -> int:
-        return len(self.a)
+        """Number of states (P1's order n: relative degree = number of states, spec §1.2)."""
+        return len(self.states)
+
+    @property
+    def mimo(self) -> bool:
+        """Whether the plant has several inputs."""
+        return len(self.inputs) > 1
+
+    def signal_index(self, name: str) -> int:
+        """Index of a state (``0..nx−1``) or an input (``nx + j``) by name, or ``-1``."""
+        if name in self.states:
+            return self.states.index(name)
+        if name in self.inputs:
+            return len(self.states) + self.inputs.index(name)
+        return -1
 
 
 class PythonPlantSpec(_Strict):
@@ -207,132 +377,12 @@ class PythonPlantSpec(_Strict):
     order: Annotated[int, Field(ge=2, le=9)]
     description: str = ""
 
-
-# ----------------------------------------------------------------------------- MIMO plants
-class MimoFactor(_Strict):
-    """One factor ``fn(w·var + phase) ** power`` of a coupled-plant term (P2 eq. 1)."""
-
-    var: str = Field(description="t, x<j>_<i> or u<j> (1-based)")
-    fn: Literal["id", "sin", "cos", "tanh", "exp", "abs"] = "id"
-    w: FiniteFloat = 1.0
-    phase: FiniteFloat = 0.0
-    power: Annotated[int, Field(ge=1, le=16)] = 1
-
-
-class MimoTerm(_Strict):
-    """``coef · Π factors`` (no factors: the constant ``coef``)."""
-
-    coef: FiniteFloat
-    factors: list[MimoFactor] = Field(default_factory=list)
-
-
-def _terms(spec: list[MimoTerm]) -> list[tuple[float, list[tuple[str, str, float, float, int]]]]:
-    return [(t.coef, [(f.fn, f.var, f.w, f.phase, f.power) for f in t.factors]) for t in spec]
-
-
-class MimoSubsystemPlant(_Strict):
-    """Subsystem ``j`` of a coupled MIMO plant: ``ẋ_{j,i} = f + d + g·(x_{j,i+1} or u_j)``."""
-
-    x0: Annotated[list[FiniteFloat], Field(min_length=1, max_length=9)]
-    f: list[list[MimoTerm]] | None = Field(None, description="one term list per state; "
-                                           "default 0")
-    g: list[FiniteFloat | list[MimoTerm]] | None = Field(None, description="one constant or "
-                                                         "term list per state; default 1")
-    d: list[list[MimoTerm]] | None = Field(None, description="one term list per state; "
-                                           "default 0")
-
-    @model_validator(mode="after")
-    def _check(self) -> MimoSubsystemPlant:
-        n = len(self.x0)
-        for name in ("f", "g", "d"):
-            val = getattr(self, name)
-            if val is not None and len(val) != n:
-                raise ValueError(f"{name} needs one entry per state (order {n} = len(x0), got "
-                                 f"{len(val)})")
-        for i, gi in enumerate(self.g or []):
-            if isinstance(gi, float | int) and not gi > 0:
-                raise ValueError(f"g[{i}] must be > 0 (P2's gains are positive, got {gi})")
-        return self
-
     @property
-    def order(self) -> int:
-        return len(self.x0)
-
-    def term_lists(self) -> tuple[list[Any], list[Any], list[Any]]:
-        """``(f, g, d)`` as term tuples for :func:`dynsurf.blocks.plants_mimo.pack_terms`."""
-        n = self.order
-        f = [_terms(t) for t in self.f] if self.f is not None else [[] for _ in range(n)]
-        d = [_terms(t) for t in self.d] if self.d is not None else [[] for _ in range(n)]
-        g = ([[(float(gi), [])] if isinstance(gi, float | int) else _terms(gi) for gi in self.g]
-             if self.g is not None else [[(1.0, [])] for _ in range(n)])
-        return f, g, d
+    def mimo(self) -> bool:
+        return False
 
 
-class CoupledMimoPlant(_Strict):
-    """MIMO plant of P2 eq. 1 with arbitrary coupling given as sums of products of terms."""
-
-    type: Literal["coupled_mimo"]
-    subsystems: Annotated[list[MimoSubsystemPlant], Field(min_length=1, max_length=9)]
-
-    @model_validator(mode="after")
-    def _check(self) -> CoupledMimoPlant:
-        self.block()  # raises ValueError naming the bad variable / function
-        return self
-
-    @property
-    def orders(self) -> list[int]:
-        return [s.order for s in self.subsystems]
-
-    @property
-    def x0(self) -> list[float]:
-        return [v for s in self.subsystems for v in s.x0]
-
-    def block(self) -> Any:
-        """The compiled plant's parameter block."""
-        from dynsurf.blocks.plants_mimo import pack_terms
-
-        f: list[Any] = []
-        g: list[Any] = []
-        d: list[Any] = []
-        for s in self.subsystems:
-            fs, gs, ds = s.term_lists()
-            f += fs
-            g += gs
-            d += ds
-        return pack_terms(self.orders, f, g, d)
-
-
-class Liu2016Eq60Plant(_Strict):
-    """The 3-subsystem simulation plant of P2 eq. 60 (spec §3.6); defaults as printed."""
-
-    type: Literal["liu2016_eq60"]
-    x0: Annotated[list[Annotated[list[FiniteFloat], Field(min_length=2, max_length=2)]],
-                  Field(min_length=3, max_length=3)] = [[1.0, -1.0], [0.5, -0.5], [0.5, 1.0]]
-    coefficients: Annotated[list[FiniteFloat], Field(min_length=10, max_length=10)] = [
-        20.0, 8.0, 8.0, 20.0, 10.6, 5.3, 5.3, 20.0, 5.3, 5.3]
-    g: Annotated[list[Annotated[list[PosFloat], Field(min_length=2, max_length=2)]],
-                 Field(min_length=3, max_length=3)] = [[1.0, 1.0], [1.0, 0.7], [1.0, 1.2]]
-    d: Annotated[list[FiniteFloat], Field(min_length=3, max_length=3)] = [0.1, 0.5, 0.5]
-
-    @property
-    def orders(self) -> list[int]:
-        return [2, 2, 2]
-
-    def block(self) -> Any:
-        """The compiled plant's parameter block."""
-        from dynsurf.blocks.plants_mimo import eq60_block
-
-        return eq60_block(self.coefficients, self.g, self.d)
-
-
-MIMO_PLANTS = (CoupledMimoPlant, Liu2016Eq60Plant)
-
-
-PlantSpec = Annotated[
-    SpringMassDamper | FlexibleJoint | CanonicalLinear | PythonPlantSpec | CoupledMimoPlant
-    | Liu2016Eq60Plant,
-    Field(discriminator="type"),
-]
+PlantSpec = Annotated[ExprPlant | PythonPlantSpec, Field(discriminator="type")]
 
 
 # ----------------------------------------------------------------------------- controllers
@@ -512,13 +562,21 @@ class Meta(_Strict):
     source: str = ""
 
 
+def _class_check(plant: ExprPlant, family: str) -> None:
+    """Run the family's symbolic class check (memoised; raises a one-line ValueError)."""
+    from dynsurf.plants.analysis import analyse
+
+    analyse(plant, family)
+
+
 class Scenario(_Strict):
     """A complete, validated closed-loop scenario."""
 
     scenario: Meta
     simulation: Simulation
     plant: PlantSpec
-    actuator: ActuatorSpec
+    actuator: ActuatorSpec | Annotated[list[ActuatorSpec], Field(max_length=8)] = Field(
+        description="one block, or the ordered chain from the controller's u to the plant")
     reference: ReferenceSpec | None = None
     references: list[ReferenceSpec] | None = Field(None, description="one per MIMO subsystem")
     controller: ControllerSpec
@@ -534,9 +592,9 @@ class Scenario(_Strict):
 
     def _consistent_chen2016(self) -> Scenario:
         c = self.controller
-        if isinstance(self.plant, MIMO_PLANTS):
-            raise ValueError(f"plant.type = {self.plant.type!r} is a MIMO plant; controller.type "
-                             "'chen2016' needs a SISO plant")
+        if self.plant.mimo:
+            raise ValueError(f"plant.inputs: {len(self.plant.inputs)} inputs make a MIMO plant; "
+                             "controller.type 'chen2016' needs a SISO plant (one input)")
         if self.reference is None:
             raise ValueError("reference is required for controller.type 'chen2016'")
         if self.references is not None:
@@ -555,21 +613,20 @@ class Scenario(_Strict):
         if isinstance(c.W0, list) and len(c.W0) != len(self.nn_inputs()):
             raise ValueError(f"controller.W0 must have one entry per NN input "
                              f"({len(self.nn_inputs())}, got {len(c.W0)})")
-        if isinstance(self.actuator, BacklashAct):
-            raise ValueError("actuator.type = 'backlash_hysteresis' needs a MIMO liu2016 "
-                             "scenario, not a chen2016 controller")
+        self._check_chain(1)
+        if isinstance(self.plant, ExprPlant):
+            _class_check(self.plant, "chen2016")
         return self
 
     def _consistent_liu2016(self) -> Scenario:
-        from dynsurf.blocks.hysteresis import validate_hysteresis
-        from dynsurf.blocks.plants_mimo import var_code
-
         c = self.controller
-        if not isinstance(self.plant, MIMO_PLANTS):
-            raise ValueError(f"controller.type 'liu2016' needs a MIMO plant (plant.type "
-                             f"'liu2016_eq60' or 'coupled_mimo', got {self.plant.type!r})")
-        orders = self.plant.orders
+        plant = self.plant
+        if not isinstance(plant, ExprPlant) or plant.strict_feedback is None:
+            raise ValueError("controller.type 'liu2016' needs plant.type = 'expr' with "
+                             "plant.strict_feedback (P2's f, g, d of eq. 1)")
+        orders = plant.orders
         m = len(orders)
+        nx = sum(orders)
         if len(c.subsystems) != m:
             raise ValueError(f"controller.subsystems has {len(c.subsystems)} entries but the "
                              f"plant has {m} subsystems")
@@ -579,21 +636,21 @@ class Scenario(_Strict):
                                  f"plant subsystem {j} has order {n}")
             for net in sub.networks:
                 for name in net.inputs:
-                    try:
-                        code = var_code(name, orders)
-                    except ValueError as err:
-                        raise ValueError(f"controller.subsystems[{j - 1}].networks (step "
-                                         f"{net.step}).inputs: {err}") from None
+                    code = plant.signal_index(name)
                     if code < 0:
-                        raise ValueError(f"controller.subsystems[{j - 1}].networks: input 't' "
-                                         "is not a network input; use x<j>_<i> or u<j>")
-                    if code >= sum(orders) and code - sum(orders) + 1 >= j:
+                        raise ValueError(f"controller.subsystems[{j - 1}].networks (step "
+                                         f"{net.step}).inputs: unknown signal {name!r} "
+                                         f"(allowed: the plant's states {plant.states} and "
+                                         f"inputs {plant.inputs})")
+                    if code >= nx and code - nx + 1 >= j:
                         raise ValueError(f"controller.subsystems[{j - 1}].networks: input "
-                                         f"{name} must be the hysteresis output of an earlier "
-                                         f"subsystem (u1..u{j - 1}), as in P2 eq. 1")
+                                         f"{name} must be the input of an earlier subsystem "
+                                         f"({', '.join(plant.inputs[: j - 1]) or 'none'}), "
+                                         "as in P2 eq. 1")
             if c.step1_nn and not any(net.step == 1 for net in sub.networks):
                 raise ValueError(f"controller.step1_nn = true needs a step-1 network in "
                                  f"controller.subsystems[{j - 1}].networks")
+        _class_check(plant, "liu2016")
         if self.references is not None:
             if len(self.references) != m:
                 raise ValueError(f"references needs one reference per subsystem ({m}, got "
@@ -601,35 +658,58 @@ class Scenario(_Strict):
         elif not (self.reference is not None and m == 1):
             raise ValueError(f"references (a list of {m} references, one per subsystem) is "
                              "required for controller.type 'liu2016'")
-        a = self.actuator
-        if not isinstance(a, BacklashAct):
-            raise ValueError(f"controller.type 'liu2016' needs actuator.type = "
-                             f"'backlash_hysteresis' (got {a.type!r})")
-        for name in ("c", "xi", "B", "u0", "v0"):
-            val = getattr(a, name)
-            if isinstance(val, list) and len(val) != m:
-                raise ValueError(f"actuator.{name} needs one value per subsystem ({m}) or a "
-                                 f"scalar (got {len(val)})")
-        for j in range(m):
-            h = self.hysteresis(j)
-            try:
-                validate_hysteresis(h["c"], h["xi"], h["B"])
-            except ValueError as err:
-                msg = str(err).replace("hysteresis.", "actuator.")
-                raise ValueError(f"{msg} (subsystem {j + 1})") from None
+        self._check_chain(m)
+        for j, sub in enumerate(c.subsystems):
+            if sub.c_bar is None and self.chain_c(j) is None:
+                raise ValueError(f"controller.subsystems[{j}].c_bar is required: the actuator "
+                                 "chain has no backlash_hysteresis block to default it from "
+                                 "(c̄ is what the controller assumes, spec §3.7 item 14)")
         return self
+
+    def actuator_list(self) -> list[Any]:
+        """The actuator chain as a list of blocks (a single table is a chain of one)."""
+        a = self.actuator
+        return [b for b in (a if isinstance(a, list) else [a]) if b.type != "none"]
+
+    def chain_blocks(self, j: int) -> list[Any]:
+        """Channel ``j``'s chain as :class:`~dynsurf.blocks.actuator_chain.BlockSpec` list."""
+        from dynsurf.blocks.actuator_chain import BlockSpec
+
+        return [BlockSpec(b.type, b.block_params(j)) for b in self.actuator_list()]
+
+    def chain_name(self, i: int) -> str:
+        """Dotted path of block ``i`` of the chain (``actuator`` or ``actuator[i]``)."""
+        return f"actuator[{i}]" if isinstance(self.actuator, list) else "actuator"
+
+    def chain_c(self, j: int) -> float | None:
+        """The slope ``c`` of channel ``j``'s first backlash block, if any (P2's c̄ default)."""
+        for b in self.actuator_list():
+            if isinstance(b, BacklashAct):
+                return float(b.block_params(j)["c"])
+        return None
+
+    def _check_chain(self, channels: int) -> None:
+        from dynsurf.blocks.actuator_chain import chain_layout
+
+        for i, b in enumerate(self.actuator_list()):
+            for name, n in b.list_lengths().items():
+                if n != channels:
+                    raise ValueError(f"{self.chain_name(i)}.{name} needs one value per plant "
+                                     f"input ({channels}) or a scalar (got {n})")
+        name = "actuator" if not isinstance(self.actuator, list) else "actuator"
+        for j in range(channels):
+            try:
+                chain_layout(self.chain_blocks(j), 0, name)
+            except ValueError as err:
+                suffix = f" (channel {j + 1})" if channels > 1 else ""
+                msg = str(err)
+                if not isinstance(self.actuator, list):
+                    msg = msg.replace("actuator[0]", "actuator")
+                raise ValueError(msg + suffix) from None
 
     def subsystem_references(self) -> list[Any]:
         """The reference spec of every MIMO subsystem (``references``, or ``[reference]``)."""
         return list(self.references) if self.references is not None else [self.reference]
-
-    def hysteresis(self, j: int) -> dict[str, float]:
-        """``c, xi, B, u0, v0`` of subsystem ``j`` (0-based) from a backlash actuator."""
-        a = self.actuator
-        assert isinstance(a, BacklashAct)
-        return {name: float(val[j] if isinstance(val, list) else val)
-                for name in ("c", "xi", "B", "u0", "v0")
-                for val in (getattr(a, name),)}
 
     def nn_inputs(self) -> list[str]:
         """The network inputs, defaulting to the paper's equations: ``z̄_n`` (spec §1.9)."""

@@ -749,7 +749,7 @@ def figures(outs: Outcomes, fig_dir: Path) -> list[Path]:
             files.append(sp.save(sp.errors_figure(runs, f"cf. P1 Fig. {f_er}: tracking errors, "
                                                         f"{case}"),
                                  fig_dir / f"fig{f_er:02d}_{case}_errors.png"))
-            robot = sc.plant.type == "flexible_joint"
+            robot = sc.plant.order == 4  # the flexible joint (P1 Fig. 12 shows S1 first)
             detail = next((k for k in runs if k.startswith("S1" if robot else "S2")), None)
             clip = 4.0 * max(o.spec.v_max for o in outs.all if o.spec.case == case)
             fig = sp.inputs_figure(runs, f"cf. P1 Fig. {f_in}: inputs, {case}", detail=detail,

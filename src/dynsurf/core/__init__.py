@@ -1,0 +1,1 @@
+"""Compile-time helpers shared by every closed-loop family (below the families, above blocks)."""
