@@ -63,3 +63,12 @@ def test_piecewise_linear_validation():
         PiecewiseLinear((0.0, 0.0), (1.0, 2.0))
     with pytest.raises(ValueError, match="same length"):
         PiecewiseLinear((0.0, 1.0), (1.0,))
+
+
+def test_trapezoid_last_breakpoint_closes_the_last_piece():
+    # eq. 71's last piece is −5(t − 20) on [18, 20]: at t = 20 the slope is −5, after it 0
+    ref = chen2016_trapezoid()
+    assert ref.evaluate(20.0).tolist() == [0.0, -5.0, 0.0]
+    assert ref.evaluate(20.0 + 1e-9).tolist() == [0.0, 0.0, 0.0]
+    assert ref.evaluate(18.0).tolist() == [10.0, -5.0, 0.0]  # inner corners: right slope
+    assert ref.evaluate(-1.0).tolist() == [0.0, 0.0, 0.0]

@@ -13,6 +13,8 @@ from dynsurf._numba_cache import configure as _configure_cache
 _configure_cache()
 
 from dynsurf.engine.batch import BatchResult, monte_carlo, simulate_batch  # noqa: E402
+from dynsurf.engine.python_plant import PythonPlant  # noqa: E402
+from dynsurf.plants.function import FunctionPlant, plant  # noqa: E402
 from dynsurf.engine.simulate import simulate  # noqa: E402
 from dynsurf.results.result import Result, SimulationStopped, Status  # noqa: E402
 from dynsurf.scenarios.loader import (  # noqa: E402
@@ -32,6 +34,7 @@ def scenario(name: str) -> Scenario:
     return load(name)
 
 
-__all__ = ["BatchResult", "Result", "Scenario", "ScenarioError", "SimulationStopped", "Status",
-           "builtin_names", "from_dict", "load", "monte_carlo", "scenario", "simulate",
+__all__ = ["BatchResult", "FunctionPlant", "PythonPlant", "Result", "Scenario", "ScenarioError",
+           "SimulationStopped", "Status",
+           "builtin_names", "from_dict", "load", "monte_carlo", "plant", "scenario", "simulate",
            "simulate_batch", "with_overrides"]

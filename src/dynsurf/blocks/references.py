@@ -14,8 +14,14 @@ Kinds
     ``y = y0`` for ``t < t0`` and ``y = amplitude`` for ``t ≥ t0``; block ``[amplitude, t0, y0]``.
 ``PIECEWISE_LINEAR`` (2)
     Linear interpolation through breakpoints, constant outside; block
-    ``[n, t_1..t_n, y_1..y_n]``.  ``ẏ`` is the right-hand slope and ``ÿ = 0`` (the corners
-    have no second derivative).  P1's trapezoid (eq. 71) is :func:`chen2016_trapezoid`.
+    ``[n, t_1..t_n, y_1..y_n]``.  ``ẏ`` is the right-hand slope at inner corners, the last
+    piece's slope at ``t_n`` (the last piece is closed) and ``0`` after it; ``ÿ = 0`` (the
+    corners have no second derivative).  P1's trapezoid (eq. 71) is :func:`chen2016_trapezoid`.
+``EXPR`` (3)
+    An expression of ``t`` written by the user (``y_d = "0.5*(sin(t) + sin(0.5*t))"``), with
+    ``ẏ`` and ``ÿ`` derived symbolically (:mod:`dynsurf.plants.analysis`); it is compiled
+    like a plant (:mod:`dynsurf.plants.codegen`) and called by address
+    (:func:`reference_at`); block: the expression's parameter values.
 """
 
 from __future__ import annotations
@@ -26,10 +32,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dynsurf.blocks.hot import njit_norc
+from dynsurf.core.fnptr import REF, call_plant
 
 SINUSOIDS = 0
 STEP = 1
 PIECEWISE_LINEAR = 2
+EXPR = 3
 
 
 # Hot path of the closed loops: inlined by LLVM (forceinline) and compiled without reference
@@ -80,16 +88,27 @@ def reference_eval(kind: int, t: float, rp: np.ndarray, out: np.ndarray) -> None
             out[0] = ys[0]
             out[1] = 0.0
             return
-        if t >= ts[n - 1]:
+        if t > ts[n - 1]:
             out[0] = ys[n - 1]
             out[1] = 0.0
             return
+        # the last piece is closed at its right end (P1 eq. 71 defines y_d on [0, 20] s):
+        # at t = t_n the slope is the last piece's, not the constant continuation's 0
         i = 0
-        while t >= ts[i + 1]:
+        while i < n - 2 and t >= ts[i + 1]:
             i += 1
         slope = (ys[i + 1] - ys[i]) / (ts[i + 1] - ts[i])
         out[0] = ys[i] + slope * (t - ts[i])
         out[1] = slope
+
+
+@njit_norc
+def reference_at(kind: int, fn: int, t: float, rp: np.ndarray, out: np.ndarray) -> None:
+    """``(y_d, ẏ_d, ÿ_d)`` at ``t`` into ``out[0:3]``; ``fn`` is the address of an ``EXPR``."""
+    if kind == EXPR:
+        call_plant(fn, REF, t, rp, rp, rp, out)
+    else:
+        reference_eval(kind, t, rp, out)
 
 
 class Reference:
@@ -100,6 +119,13 @@ class Reference:
     def block(self) -> np.ndarray:
         """Return the flat float64 parameter block the compiled code reads."""
         raise NotImplementedError
+
+    #: The compiled function of an ``EXPR`` reference (``None`` for the built-in kinds).
+    function: object = None
+
+    def function_address(self) -> int:
+        """Address of :attr:`function` (0 for the built-in kinds)."""
+        return int(getattr(self.function, "address", 0))
 
     def evaluate(self, t: float | np.ndarray) -> np.ndarray:
         """Evaluate ``(y, ẏ, ÿ)`` at one time or an array of times.
@@ -113,8 +139,9 @@ class Reference:
         ts = np.atleast_1d(np.asarray(t, dtype=float))
         res = np.empty((3, ts.size))
         buf = np.empty(3)
+        fn = self.function_address()
         for i, ti in enumerate(ts):
-            reference_eval(self.kind, float(ti), rp, buf)
+            reference_at(self.kind, fn, float(ti), rp, buf)
             res[:, i] = buf
         return res[:, 0] if np.ndim(t) == 0 else res
 
@@ -200,3 +227,24 @@ def chen2016_trapezoid() -> PiecewiseLinear:
         times=(0.0, 2.0, 4.0, 6.0, 10.0, 12.0, 16.0, 18.0, 20.0),
         values=(0.0, 0.0, 10.0, 10.0, -10.0, -10.0, 10.0, 10.0, 0.0),
     )
+
+
+@dataclass(frozen=True)
+class ExprReference(Reference):
+    """A reference written as an expression of ``t`` (kind :data:`EXPR`).
+
+    Parameters
+    ----------
+    function : CompiledPlant
+        The compiled ``(y, ẏ, ÿ)`` of the expression (:func:`dynsurf.plants.analysis
+        .compiled_reference`).
+    values : tuple of float
+        The expression's parameter values (its block).
+    """
+
+    function: object = None
+    values: tuple[float, ...] = ()
+    kind: int = EXPR
+
+    def block(self) -> np.ndarray:
+        return np.asarray(self.values if self.values else [0.0], dtype=float)

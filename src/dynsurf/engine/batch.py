@@ -21,7 +21,7 @@ Examples
 >>> ovs = [{"actuator.v_max": v} for v in (10, 14, 18)]
 >>> br = ds.simulate_batch(base, ovs)                                      # doctest: +SKIP
 >>> br.to_pandas()[["actuator.v_max", "IAE", "status"]]                  # doctest: +SKIP
->>> draws = {"plant.m": ("rel_uniform", -0.3, 0.3)}                      # ±30 %
+>>> draws = {"plant.params.m": ("rel_uniform", -0.3, 0.3)}               # ±30 %
 >>> mc = ds.monte_carlo(base, draws, n=1000, seed=1)                     # doctest: +SKIP
 """
 
@@ -252,8 +252,9 @@ def _check_scenario(i: int, sc: Scenario) -> None:
         raise ValueError(f"run {i}: simulation.solver must be 'rk4' in a batch "
                          f"(got {sc.simulation.solver!r})")
     if getattr(sc.plant, "type", "") == "python":
-        raise ValueError(f"run {i}: plant.type 'python' needs ds.simulate(..., plant=...); "
-                         "a batch runs compiled plants only")
+        raise ValueError(f"run {i}: plant.type 'python' runs interpreted, one run at a time "
+                         "(ds.simulate(..., plant=PythonPlant(...))); a batch runs compiled "
+                         "plants only: write the plant as plant.type = 'expr' (docs/plants.md)")
 
 
 def _group_key(pk: Packed, ks: KernelSettings, record: bool) -> tuple[Any, ...]:
@@ -275,7 +276,7 @@ def _metrics(acc: np.ndarray, packed: Packed, done: int, dt: float) -> dict[str,
 
 def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | None = None,
                    *, scenarios: Sequence[Scenario] | None = None, record: bool = False,
-                   workers: int | None = None) -> BatchResult:
+                   workers: int | None = None, plant: Any = None) -> BatchResult:
     """Simulate many closed loops, the compiled kernel calls spread over threads.
 
     Parameters
@@ -296,6 +297,9 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
         Threads that run kernels (``1 … numba.config.NUMBA_NUM_THREADS``); default
         ``numba.get_num_threads()`` (all cores unless set lower).  The calling thread builds,
         validates and packs the runs meanwhile.
+    plant : FunctionPlant, optional
+        A :func:`dynsurf.plant`-decorated compiled plant replacing every run's plant (a
+        :class:`~dynsurf.PythonPlant` is refused: it runs interpreted, one run at a time).
 
     Returns
     -------
@@ -318,6 +322,10 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
     ``record_every``), over ``steps_done · dt``, as in :meth:`Result.metrics`.
     """
     t_start = time.perf_counter()
+    if plant is not None and not hasattr(plant, "compiled"):
+        raise ValueError("plant: a PythonPlant runs interpreted, one run at a time "
+                         "(ds.simulate(..., plant=...)); for batches use a compiled plant: "
+                         "plant.type = 'expr' or a @ds.plant function (docs/plants.md)")
     nthreads = _check_workers(workers)
     make, n, ovs = _runs(base, overrides, scenarios)
     metrics: list[dict[str, float]] = [{} for _ in range(n)]
@@ -343,8 +351,9 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
 
     def prepare(i: int) -> tuple[int, Scenario, Packed, KernelSettings, Any]:
         sc = make(i)
-        _check_scenario(i, sc)
-        pk = pack(sc)
+        if plant is None:
+            _check_scenario(i, sc)
+        pk = pack(sc, plant)
         ks = kernel_settings(sc)
         layouts.add(_group_key(pk, ks, record))
         # resolved here, in one thread: two workers never build the same family's kernel
@@ -416,7 +425,7 @@ def get_path(data: dict[str, Any], path: str) -> Any:
     for part in path.split("."):
         mt = _PATH.match(part)
         if not mt or not isinstance(node, dict):
-            raise ValueError(f"draws: {path!r} is not a parameter path (e.g. 'plant.m', "
+            raise ValueError(f"draws: {path!r} is not a parameter path (e.g. 'plant.params.m', "
                              "'controller.k[0]')")
         key = mt.group(1)
         if key not in node and key == "lambda_":

@@ -36,8 +36,9 @@ def pack(sc: Scenario, plant: Any = None) -> Packed:
         from dynsurf.loops.liu2016_pack import pack_liu2016
 
         if plant is not None:
-            raise ValueError("plant: a Python plant is not supported by controller.type "
-                             "'liu2016'; use plant.type 'coupled_mimo'")
+            raise ValueError("plant: a function or Python plant is SISO; controller.type "
+                             "'liu2016' needs an expression plant (plant.type 'expr' with "
+                             "plant.strict_feedback)")
         return pack_liu2016(sc)
     raise ValueError(f"controller.type {sc.controller.type!r} has no closed-loop family")
 
@@ -93,10 +94,11 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
         A validated scenario (:func:`dynsurf.load`, :func:`dynsurf.scenario`).
     record : bool
         Keep the time series (otherwise only the initial sample and online metrics).
-    plant : PythonPlant, optional
-        A plant written in plain Python replacing the scenario's plant; the loop then runs
-        interpreted (about two orders of magnitude slower, see
-        :mod:`dynsurf.engine.python_plant`).
+    plant : FunctionPlant or PythonPlant, optional
+        A plant replacing the scenario's (SISO, ``chen2016`` controllers): a
+        :func:`dynsurf.plant`-decorated numba function runs compiled like an expression
+        plant; a :class:`~dynsurf.PythonPlant` (arbitrary Python) runs the loop interpreted
+        (about two orders of magnitude slower, see :mod:`dynsurf.engine.python_plant`).
     on_failure : {"warn", "raise", "ignore"}
         What to do when the run stops early (divergence, bound violation…).  The partial
         result is kept in every case (in ``SimulationStopped.result`` when raising).
@@ -112,13 +114,14 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
     >>> res.metrics()["IAE"]  # doctest: +SKIP
     """
     packed = pack(sc, plant)
+    interpreted = plant is not None and not hasattr(plant, "compiled")
     if sc.simulation.solver == "adaptive":
-        if plant is not None:
+        if interpreted:
             raise ValueError("solver='adaptive' does not take a Python plant; use rk4")
         return _finish(_simulate_adaptive(sc, packed), on_failure)
     kernel = dispatch.kernel_for(packed.ip)
     engine = "compiled"
-    if plant is not None:
+    if interpreted:
         from dynsurf.engine.python_plant import interpreted_kernel
 
         kernel = interpreted_kernel(plant)

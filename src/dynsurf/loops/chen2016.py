@@ -23,7 +23,7 @@ import numpy as np
 from dynsurf.blocks.actuator_chain import chain_commit, chain_eval
 from dynsurf.blocks.controller_chen2016 import isdsc_law
 from dynsurf.blocks.hot import njit_norc
-from dynsurf.blocks.references import reference_eval
+from dynsurf.blocks.references import reference_at
 from dynsurf.core.fnptr import CANON, DERIV, call_plant
 from dynsurf.engine.kernel import runtime_flag, small_index, view
 from dynsurf.engine.layout import IP_HEADER, IP_NM, IP_PLANT_FN, OK
@@ -43,7 +43,8 @@ I_CP_LEN = IP_HEADER + 10
 I_Q = IP_HEADER + 11
 I_USE_NN = IP_HEADER + 12
 I_ROBUST = IP_HEADER + 13
-I_CODES = IP_HEADER + 14  # q codes follow
+I_REF_FN = IP_HEADER + 14  # address of an expression reference's compiled function
+I_CODES = IP_HEADER + 15  # q codes follow
 
 # work array: [z (n), yref (3), aux (3n+1), phi (q), u, v, scratch (controller-state size),
 #              cache: ref_ok, ref_t, ev_ok, ev_v, ev_t, ev_x (nx)]
@@ -127,7 +128,7 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
                view(p, p_off, p_off + small_index(ip[I_PLANT_LEN])), z)
     if not (w[oc + C_REF_OK] == 1.0 and w[oc + C_REF_T] == t):
         rp = view(p, r_off, r_off + small_index(ip[I_REF_LEN]))
-        reference_eval(ip[I_REF_KIND], t, rp, yref)
+        reference_at(ip[I_REF_KIND], ip[I_REF_FN], t, rp, yref)
         w[oc + C_REF_OK] = 1.0
         w[oc + C_REF_T] = t
     cp = view(p, c_off, c_off + small_index(ip[I_CP_LEN]))

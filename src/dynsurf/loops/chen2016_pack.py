@@ -24,13 +24,11 @@ from dynsurf.engine.layout import (
 )
 from dynsurf.engine.packing import Packed, ParamBuilder
 from dynsurf.loops import chen2016 as fam
-from dynsurf.plants.analysis import p1_program
-from dynsurf.plants.codegen import compile_program
+from dynsurf.plants.analysis import compiled_plant, compiled_reference
 from dynsurf.scenarios import schema as S
 
 
-def reference_of(spec: S.SinusoidsRef | S.StepRef | S.PiecewiseLinearRef | S.TrapezoidRef
-                 ) -> references.Reference:
+def reference_of(spec: Any) -> references.Reference:
     """The reference object a reference spec describes."""
     if isinstance(spec, S.SinusoidsRef):
         return references.Sinusoids([(t.amplitude, t.w, t.phi) for t in spec.terms],
@@ -39,6 +37,9 @@ def reference_of(spec: S.SinusoidsRef | S.StepRef | S.PiecewiseLinearRef | S.Tra
         return references.Step(spec.amplitude, spec.t0, spec.y0)
     if isinstance(spec, S.PiecewiseLinearRef):
         return references.PiecewiseLinear(tuple(spec.times), tuple(spec.values))
+    if isinstance(spec, S.ExprRef):
+        return references.ExprReference(compiled_reference(spec),
+                                        tuple(float(v) for v in spec.params.values()))
     return references.chen2016_trapezoid()
 
 
@@ -46,7 +47,7 @@ def plant_block(spec: S.PlantSpec) -> tuple[Any, list[float], list[float], list[
     """Compiled function, parameter block, initial state and state names of a SISO plant."""
     if not isinstance(spec, S.ExprPlant):
         raise ValueError("plant.type = 'python' needs simulate(..., plant=PythonPlant(...))")
-    compiled = compile_program(p1_program(spec))
+    compiled = compiled_plant(spec, "chen2016")
     return compiled, [float(v) for v in spec.params.values()], list(spec.x0), list(spec.states)
 
 
@@ -118,7 +119,7 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[Any, list[float], list[f
     ip[IP_PLANT_FN] = getattr(plant_fn, "address", 0)
     ip[IP_HEADER:fam.I_CODES] = [n, nxp, p_off, p_len, ref.kind, r_off, r_len, fam.I_CODES + q,
                                  int(ip[IP_NW]) - chain.mem_size, c_off, c_len, q,
-                                 int(use_nn), int(c.robust_term)]
+                                 int(use_nn), int(c.robust_term), ref.function_address()]
     ip[fam.I_CODES:fam.I_CODES + q] = [SIGNAL_CODES[s] for s in inputs]
     ip[fam.I_CODES + q:] = chain.ip_words
     assert aux_size(n) == 3 * n + 1
@@ -127,7 +128,9 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[Any, list[float], list[f
     m0 = np.concatenate([[0.0, 0.0], np.asarray(chain.mem0, dtype=float)])
     return Packed(p=pb.array(), ip=ip, x0=x0, m0=m0, state_names=states,
                   has_memory=chain.mem_size > 0,
-                  functions={IP_PLANT_FN: plant_fn} if hasattr(plant_fn, "address") else {},
+                  functions={slot: fn for slot, fn in ((IP_PLANT_FN, plant_fn),
+                                                        (fam.I_REF_FN, ref.function))
+                             if hasattr(fn, "address")},
                   signal_names=sig, metric_signals=["e", "v"],
                   extra={"order": n, "nn_inputs": inputs, "scheme": c.scheme,
                          "lambda_used": lam, "v_max": v_max_of(sc),

@@ -88,7 +88,7 @@ from dynsurf.blocks.performance import (
 )
 from dynsurf.blocks.plants_mimo import strict_feedback_rate
 from dynsurf.blocks.rbf import rbf_basis_at, rbf_basis_lattice_at, rbf_denominator
-from dynsurf.blocks.references import reference_eval
+from dynsurf.blocks.references import reference_at
 from dynsurf.core.fnptr import SF_D, SF_F, SF_G, call_plant
 from dynsurf.engine.kernel import runtime_flag
 from dynsurf.engine.layout import (
@@ -147,7 +147,8 @@ S_NNOFF = 16  # ip offset of the n + 1 cumulative node counts
 S_SIG = 17  # first recorded signal of this subsystem
 S_CHMEM = 18  # m offset of the chain's memory
 S_CHCAND = 19  # w offset of the chain's candidate memory
-SUB_STRIDE = 20
+S_REFFN = 20  # address of an expression reference's compiled function
+SUB_STRIDE = 21
 
 # network entry
 NET_NODES = 0
@@ -228,7 +229,8 @@ def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndar
         pw = ip[sb + S_PPCW]
         if fresh:
             ro = ip[sb + S_REFO]
-            reference_eval(ip[sb + S_REFK], t, p[ro : ro + ip[sb + S_REFL]], w[yr : yr + 3])
+            reference_at(ip[sb + S_REFK], ip[sb + S_REFFN], t, p[ro : ro + ip[sb + S_REFL]],
+                         w[yr : yr + 3])
             rho, rho_dot = performance_function(t, p[pq], p[pq + 1], p[pq + 2])  # eq. 4
             w[pw + PW_RHO] = rho
             w[pw + PW_RHO_DOT] = rho_dot

@@ -38,14 +38,13 @@ from dynsurf.engine.layout import (
 from dynsurf.engine.packing import Packed, ParamBuilder
 from dynsurf.loops import liu2016 as fam
 from dynsurf.loops.chen2016_pack import reference_of
-from dynsurf.plants.analysis import p2_program
-from dynsurf.plants.codegen import compile_program
+from dynsurf.plants.analysis import compiled_plant
 from dynsurf.scenarios import schema as S
 
 
 def plant_block(spec: S.ExprPlant) -> tuple[Any, list[float], list[float], list[int]]:
     """Compiled function, parameter block, flat initial state and orders of a MIMO plant."""
-    compiled = compile_program(p2_program(spec))
+    compiled = compiled_plant(spec, "liu2016")
     return compiled, [float(v) for v in spec.params.values()], list(spec.x0), spec.orders
 
 
@@ -252,6 +251,7 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
         row[fam.S_CSIZE] = sd["csize"]
         row[fam.S_CP], row[fam.S_CPLEN] = sd["cp"]
         row[fam.S_REFK], row[fam.S_REFO], row[fam.S_REFL] = sd["ref"]
+        row[fam.S_REFFN] = refs[j].function_address()
         row[fam.S_PPC] = sd["ppc"]
         row[fam.S_CHAIN] = tail_base + len(tail)
         tail += sd["chain"].ip_words
@@ -306,5 +306,8 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
                                     [sd["limit"] for sd in subs]),
     }
     return Packed(p=pb.array(), ip=ip, x0=x0, m0=m0, state_names=states, signal_names=sig,
-                  metric_signals=metric, has_memory=True, functions={IP_PLANT_FN: plant_fn},
+                  metric_signals=metric, has_memory=True,
+                  functions={IP_PLANT_FN: plant_fn, **{
+                      fam.I_SUB + j * fam.SUB_STRIDE + fam.S_REFFN: r.function
+                      for j, r in enumerate(refs) if r.function is not None}},
                   extra=extra)

@@ -23,7 +23,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from dynsurf.core.fnptr import CANON, DERIV, SF_D, SF_F, SF_G
+from dynsurf.core.fnptr import CANON, DERIV, REF, SF_D, SF_F, SF_G
 from dynsurf.plants.codegen import CODEGEN_VERSION, PlantProgram, cache_dir
 
 #: Bump when the analysis changes what it derives (old stored results are then ignored).
@@ -163,6 +163,32 @@ def analyse(plant: Any, family: str) -> dict[str, Any]:
         return got
 
 
+_COMPILED: dict[tuple[Any, ...], Any] = {}
+
+
+def _fast_key(plant: Any, family: str) -> tuple[Any, ...]:
+    sf = plant.strict_feedback
+    return (family, tuple(plant.states), tuple(plant.inputs), tuple(plant.outputs),
+            tuple(plant.params), tuple(plant.f or ()), tuple(plant.z or ()), plant.description,
+            None if sf is None else (tuple(sf.f), tuple(sf.g), tuple(sf.d or ())))
+
+
+def compiled_plant(plant: Any, family: str) -> Any:
+    """The loaded plant function of ``plant`` for ``family`` (memoised by its expressions).
+
+    Packing calls this for every run of a batch: after the first call it costs a dictionary
+    look-up, not a new program (parameter values are not part of it).
+    """
+    from dynsurf.plants.codegen import compile_program
+
+    key = _fast_key(plant, family)
+    got = _COMPILED.get(key)
+    if got is None:
+        prog = p1_program(plant) if family == "chen2016" else p2_program(plant)
+        got = _COMPILED.setdefault(key, compile_program(prog))
+    return got
+
+
 def p1_program(plant: Any) -> PlantProgram:
     """The DERIV and CANON sections of a SISO plant for P1's family."""
     res = analyse(plant, "chen2016")
@@ -180,3 +206,45 @@ def p2_program(plant: Any) -> PlantProgram:
                          (SF_D, tuple(e.code(ren) for e in pp.sf_d)),
                          (DERIV, tuple(full_dynamics_code(plant)))),
                         label=plant.description or "expr plant (liu2016)")
+
+
+def _reference_derivatives(ref: Any) -> dict[str, Any]:
+    """``ẏ_d`` and ``ÿ_d`` of a reference expression, printed as code (sympy)."""
+    import sympy
+
+    from dynsurf.plants.expr import sympy_code
+
+    names = ["t", *ref.params]
+    sym = {n: sympy.Symbol(n, real=True) for n in names}
+    y = ref.parsed().to_sympy(sym)
+    d1 = sympy.diff(y, sym["t"])
+    d2 = sympy.diff(d1, sym["t"])
+    ren = {"t": "t", **{n: f"p[{k}]" for k, n in enumerate(ref.params)}}
+    return {"d1": sympy_code(d1, ren), "d2": sympy_code(d2, ren)}
+
+
+def compiled_reference(ref: Any) -> Any:
+    """The compiled ``(y_d, ẏ_d, ÿ_d)`` of a reference expression (memoised, cached on disk).
+
+    ``y_d`` is printed from the user's expression tree (its evaluation order); the two
+    derivatives are sympy's, derived once per expression and stored beside the plants.
+    """
+    from dynsurf.plants.codegen import compile_program
+
+    fkey = ("reference", ref.y_d, tuple(ref.params))
+    got = _COMPILED.get(fkey)
+    if got is not None:
+        return got
+    struct = {"reference": ref.y_d, "params": list(ref.params),
+              "versions": [ANALYSIS_VERSION, CODEGEN_VERSION]}
+    key = _key(struct)
+    with _LOCK:
+        res = _MEMO.get(key) or _stored(key)
+        if res is None:
+            res = _reference_derivatives(ref)
+            _store(key, res)
+        _MEMO[key] = res
+    ren = {"t": "t", **{n: f"p[{k}]" for k, n in enumerate(ref.params)}}
+    prog = PlantProgram(((REF, (ref.parsed().code(ren), res["d1"], res["d2"])),),
+                        label=f"reference y_d = {ref.y_d}")
+    return _COMPILED.setdefault(fkey, compile_program(prog))

@@ -324,10 +324,10 @@ class _Validator:
 
     def name(self, node: ast.Name) -> None:
         n = node.id
-        if n in self.known:
-            self.used.add(n)
-        elif n in CONSTANTS:
+        if n in CONSTANTS:
             pass
+        elif n in self.known:
+            self.used.add(n)
         elif n.startswith("_"):
             self.offend(
                 _start(node),
@@ -514,9 +514,10 @@ def _syntax_message(err: SyntaxError, body: str, line_shift: int, col_shift: int
     near = f" near {match.group(0)!r}" if match else " at the end"
     if lineno == 1:
         col += col_shift
-    where = f"column {col}" if len(lines) == 1 and line_shift == 0 else (
-        f"line {lineno + line_shift}, column {col}"
-    )
+    if len(lines) == 1 and line_shift == 0:
+        where = f"column {col}"
+    else:
+        where = f"line {lineno + line_shift}, column {col}"
     return f"syntax error at {where}{near} ({err.msg})"
 
 
@@ -566,8 +567,10 @@ class Expr:
         -------
         str
             One line of source using ``math.sin``/… (the caller imports :mod:`math`),
-            ``abs``, ``min``, ``max``; ``sign`` and ``where`` become conditional expressions
-            and ``pi`` the literal ``3.141592653589793``.
+            ``abs``, ``min``, ``max``; ``where(c, a, b)`` becomes ``(a if c else b)``,
+            ``sign(a)`` ``(1.0 if a > 0 else -1.0 if a < 0 else a * 0.0)`` for a leaf ``a``
+            and a chain of clamps and scalings by 1e300 (one evaluation of ``a``, same values)
+            otherwise, and ``pi`` the literal ``3.141592653589793``.
 
         Raises
         ------
@@ -576,7 +579,11 @@ class Expr:
             expression.
         """
         subst = _rename_trees(rename, self.names, self.field)
-        return _unparse(_CodeBuilder(subst).build(self.tree))
+        try:
+            tree = _CodeBuilder(subst).build(self.tree)
+        except RecursionError:
+            raise ExprError(f"{self.field}: the expression is nested too deeply") from None
+        return _unparse(tree, self.field)
 
     def to_sympy(self, symbols: Mapping[str, sympy.Symbol]) -> sympy.Expr:
         """The expression as a sympy object, built node by node (nothing is parsed).
@@ -697,8 +704,16 @@ def _rename_trees(
     return out
 
 
-def _unparse(tree: ast.expr) -> str:
-    text = ast.unparse(tree)
+def _unparse(tree: ast.expr, field: str) -> str:
+    """Source of ``tree``, checked to parse back (CPython limits nesting to 200 brackets)."""
+    too_deep = ExprError(
+        f"{field}: the generated code is nested too deeply for Python; simplify the expression"
+    )
+    try:
+        text = ast.unparse(tree)
+        ast.parse(text, mode="eval")
+    except (SyntaxError, RecursionError, MemoryError):
+        raise too_deep from None
     if isinstance(tree, ast.Name | ast.Call | ast.Subscript | ast.Attribute | ast.Constant):
         return text
     return f"({text})"
@@ -723,17 +738,42 @@ def _num(value: Number) -> ast.expr:
     return ast.Constant(value)
 
 
-def _sign_code(a: ast.expr) -> ast.expr:
-    """``sign(a)`` inline: 1.0, -1.0, or ``a * 0.0`` (0.0 at zero, NaN propagated)."""
-    return ast.IfExp(
-        test=_cmp(a, ast.Gt(), ast.Constant(0)),
-        body=ast.Constant(1.0),
-        orelse=ast.IfExp(
-            test=_cmp(a, ast.Lt(), ast.Constant(0)),
-            body=ast.UnaryOp(op=ast.USub(), operand=ast.Constant(1.0)),
-            orelse=ast.BinOp(left=a, op=ast.Mult(), right=ast.Constant(0.0)),
-        ),
+#: Longest argument code ``sign(a)`` repeats (three times); longer ones are evaluated once.
+_SIGN_REPEAT_MAX = 80
+
+
+def _clamp(a: ast.expr) -> ast.expr:
+    """``min(max(a, -1.0), 1.0)``."""
+    lower = _call(
+        ast.Name(id="max", ctx=ast.Load()), a, ast.UnaryOp(op=ast.USub(), operand=ast.Constant(1.0))
     )
+    return _call(ast.Name(id="min", ctx=ast.Load()), lower, ast.Constant(1.0))
+
+
+def _sign_code(a: ast.expr) -> ast.expr:
+    """``sign(a)`` inline.
+
+    A short ``a`` (its code at most 80 characters) gives
+    ``(1.0 if a > 0 else -1.0 if a < 0 else a * 0.0)``.  A longer one is evaluated once:
+    clamped to [-1, 1], scaled by 1e300 and clamped, twice, so that every nonzero ``a`` (down
+    to the smallest subnormal, 4.9e-324) reaches ±1 and nothing overflows.  Both forms give
+    ±1.0, 0.0 at zero and NaN for NaN; the second keeps the code of nested ``sign`` calls
+    from tripling at every level.
+    """
+    if len(ast.unparse(a)) <= _SIGN_REPEAT_MAX:
+        return ast.IfExp(
+            test=_cmp(a, ast.Gt(), ast.Constant(0)),
+            body=ast.Constant(1.0),
+            orelse=ast.IfExp(
+                test=_cmp(a, ast.Lt(), ast.Constant(0)),
+                body=ast.UnaryOp(op=ast.USub(), operand=ast.Constant(1.0)),
+                orelse=ast.BinOp(left=a, op=ast.Mult(), right=ast.Constant(0.0)),
+            ),
+        )
+    out = _clamp(a)
+    for _ in range(2):
+        out = _clamp(ast.BinOp(left=out, op=ast.Mult(), right=ast.Constant(1e300)))
+    return out
 
 
 class _CodeBuilder:
@@ -858,7 +898,8 @@ def sympy_code(e: sympy.Expr, rename: Mapping[str, str]) -> str:
       float literals (``1/2`` → ``0.5``, ``pi`` → ``3.141592653589793``), ``oo`` →
       ``math.inf``, ``nan``/``zoo`` → ``math.nan``;
     * ``Piecewise`` → nested conditional expressions (``math.nan`` where no branch holds);
-    * ``sign(a)`` → ``(1.0 if a > 0 else (-1.0 if a < 0 else a * 0.0))``;
+    * ``sign(a)`` → as in :meth:`Expr.code` (``(1.0 if a > 0 else -1.0 if a < 0 else
+      a * 0.0)`` for a leaf, a clamp evaluating ``a`` once otherwise);
     * ``Heaviside(a)`` → ``(1.0 if a > 0 else 0.0)``: the value **at 0 is 0.0**, whatever
       the second argument of ``Heaviside``;
     * ``DiracDelta(...)`` → ``0.0``: the distributional parts of derivatives of
@@ -889,7 +930,11 @@ def sympy_code(e: sympy.Expr, rename: Mapping[str, str]) -> str:
 
     names = sorted(s.name for s in getattr(e, "free_symbols", set()))
     subst = _rename_trees(rename, names, "sympy_code")
-    return _unparse(_SympyPrinter(sympy, subst).build(e))
+    try:
+        tree = _SympyPrinter(sympy, subst).build(e)
+    except RecursionError:
+        raise ExprError("sympy_code: the expression is nested too deeply") from None
+    return _unparse(tree, "sympy_code")
 
 
 class _SympyPrinter:

@@ -114,6 +114,28 @@ class PiecewiseLinearRef(_Strict):
         return self
 
 
+class ExprRef(_Strict):
+    """A reference written as an expression of ``t``; ``ẏ_d``, ``ÿ_d`` derived symbolically."""
+
+    type: Literal["expr"]
+    y_d: str = Field(description="expression of t and the params, e.g. '0.5*(sin(t) + "
+                     "sin(0.5*t))'")
+    params: dict[str, FiniteFloat] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _check(self) -> ExprRef:
+        from dynsurf.plants.expr import check_name
+
+        for name in self.params:
+            check_name(name, "reference.params")
+        self.parsed()
+        return self
+
+    def parsed(self) -> Any:
+        """The validated expression tree (:func:`dynsurf.plants.expr.parse`)."""
+        return _parse(self.y_d, tuple(self.params), "reference.y_d")
+
+
 class TrapezoidRef(_Strict):
     """P1's trapezoidal wave (eq. 71)."""
 
@@ -121,7 +143,8 @@ class TrapezoidRef(_Strict):
 
 
 ReferenceSpec = Annotated[
-    SinusoidsRef | StepRef | PiecewiseLinearRef | TrapezoidRef, Field(discriminator="type")
+    SinusoidsRef | StepRef | PiecewiseLinearRef | TrapezoidRef | ExprRef,
+    Field(discriminator="type"),
 ]
 
 

@@ -25,7 +25,7 @@ the base scenario before anything runs::
     range = { start = 10.0, stop = 18.0, num = 5 }
 
     [[params]]
-    path = "plant.m"
+    path = "plant.params.m"
     distribution = { kind = "uniform", low = 0.21, high = 0.39 }
 """
 
