@@ -14,8 +14,8 @@ _configure_cache()
 
 from dynsurf.engine.batch import BatchResult, monte_carlo, simulate_batch  # noqa: E402
 from dynsurf.engine.python_plant import PythonPlant  # noqa: E402
-from dynsurf.plants.function import FunctionPlant, plant  # noqa: E402
 from dynsurf.engine.simulate import simulate  # noqa: E402
+from dynsurf.plants.function import FunctionPlant, plant  # noqa: E402
 from dynsurf.results.result import Result, SimulationStopped, Status  # noqa: E402
 from dynsurf.scenarios.loader import (  # noqa: E402
     ScenarioError,
