@@ -65,16 +65,31 @@ ACCEPTED: list[tuple[str, Callable[[P], float]]] = [
     ("2**-1 * x1", lambda p: 0.5 * p["x1"]),
     ("x1 / x2 / v", lambda p: (p["x1"] / p["x2"]) / p["v"]),
     ("x1 ** 2 ** 0.5", lambda p: p["x1"] ** (2**0.5)),
-    ("cos(x1) * tan(x2) - tanh(v)", lambda p: math.cos(p["x1"]) * math.tan(p["x2"]) - math.tanh(p["v"])),
+    (
+        "cos(x1) * tan(x2) - tanh(v)",
+        lambda p: math.cos(p["x1"]) * math.tan(p["x2"]) - math.tanh(p["v"]),
+    ),
     ("exp(-t) * log(a)", lambda p: math.exp(-p["t"]) * math.log(p["a"])),
     ("sqrt(abs(x2))", lambda p: math.sqrt(abs(p["x2"]))),
     ("sign(x2) * abs(x1)", lambda p: _sgn(p["x2"]) * abs(p["x1"])),
     ("sign(0*x1)", lambda p: 0.0),
+    (
+        "sign(x1 - 1) + sign(sign(x2) + 0.5) * sign(-v)",
+        lambda p: _sgn(p["x1"] - 1) + _sgn(_sgn(p["x2"]) + 0.5) * _sgn(-p["v"]),
+    ),
+    ("sign(1e-310 * x1) - sign(-5e-324 + 0*x1)", lambda p: 2.0),
+    (  # a long argument: the evaluate-once form, exact down to subnormals
+        "sign(-1e-320*(x1 + x2 + v + a + b + k + c + m + E_amp + E_omega + x1*x2*v*a*b))",
+        lambda p: -1.0,
+    ),
     ("min(x1, x2) + max(v, 0)", lambda p: min(p["x1"], p["x2"]) + max(p["v"], 0)),
     ("atan2(x2, x1)", lambda p: math.atan2(p["x2"], p["x1"])),
     ("pi * t", lambda p: math.pi * p["t"]),
     ("where(0 < x1 < 1, 1, 0)", lambda p: 1 if 0 < p["x1"] < 1 else 0),
-    ("where(x1 > 0 and x2 < 0, x1, x2)", lambda p: p["x1"] if p["x1"] > 0 and p["x2"] < 0 else p["x2"]),
+    (
+        "where(x1 > 0 and x2 < 0, x1, x2)",
+        lambda p: p["x1"] if p["x1"] > 0 and p["x2"] < 0 else p["x2"],
+    ),
     (
         "where(not x1 <= 0 or v >= 1, 1.5, -2)",
         lambda p: 1.5 if (not p["x1"] <= 0) or p["v"] >= 1 else -2,
@@ -175,7 +190,7 @@ def _python_fn(e: Expr) -> Callable[[P], float]:
     """Run the generated code in plain Python (the test's own exec of generated code)."""
     code = e.code({n: f"p[{n!r}]" for n in e.names})
     namespace: dict[str, object] = {"math": math}
-    exec(f"def fn(p):\n    return {code}\n", namespace)  # noqa: S102 - generated code, test only
+    exec(f"def fn(p):\n    return {code}\n", namespace)  # generated code, in the test only
     return namespace["fn"]  # type: ignore[return-value]
 
 
@@ -249,6 +264,24 @@ def test_numbers_accepted_as_source():
     assert parse(-1.5, NAMES, FIELD).code({}) == "(-1.5)"
     with pytest.raises(ExprError):
         parse(True, NAMES, FIELD)  # type: ignore[arg-type]
+
+
+def test_nested_sign_code_stays_linear():
+    depth = 12
+    e = parse("sign(" * depth + "x1 - 0.25" + ")" * depth, NAMES, FIELD)
+    code = e.code({"x1": "x"})
+    assert len(code) < 100 * depth  # not 3**depth copies of the argument
+    namespace: dict[str, object] = {"math": math}
+    exec(f"def fn(x):\n    return {code}\n", namespace)  # generated code, in the test only
+    fn = namespace["fn"]
+    values = [fn(x) for x in (-1e300, -1.0, 0.25, 0.25 + 2**-54, 1e300)]  # type: ignore[operator]
+    assert values == [-1.0, -1.0, 0.0, 1.0, 1.0]
+    assert math.isnan(fn(math.nan))  # type: ignore[operator]
+    # absurd nesting: a one-line refusal, never a RecursionError
+    deep = parse("sign(" * 90 + "x1 - 0.25" + ")" * 90, NAMES, FIELD)
+    with pytest.raises(ExprError) as info:
+        deep.code({"x1": "x"})
+    assert "\n" not in str(info.value) and FIELD in str(info.value)
 
 
 def test_code_needs_every_name():
@@ -355,6 +388,14 @@ COMPILED: list[tuple[str, str]] = [
     (
         "sign(x2)*abs(x1) + min(x1, x2) - max(x1, 0.5) + atan2(x1, x2)",
         f"{SIGN_X2} * abs(x[0]) + min(x[0], x[1]) - max(x[0], 0.5) + math.atan2(x[0], x[1])",
+    ),
+    ("sign(x1 - x2) * a", "(1.0 if x[0] - x[1] > 0 else -1.0 if x[0] - x[1] < 0 else"
+     " (x[0] - x[1]) * 0.0) * a"),
+    (
+        "sign(sin(x1)*cos(x2) - exp(-t)*tanh(x1 - x2)*atan2(x1, x2) + log(1 + x1**2)) * a",
+        "min(max(min(max(min(max(math.sin(x[0]) * math.cos(x[1]) - math.exp(-t)"
+        " * math.tanh(x[0] - x[1]) * math.atan2(x[0], x[1]) + math.log(1 + x[0] ** 2), -1.0),"
+        " 1.0) * 1e300, -1.0), 1.0) * 1e300, -1.0), 1.0) * a",
     ),
     (
         "x1**3/(1 + x2**2) + exp(-t)*tanh(x1) + sqrt(abs(x2)) - log(1 + x1**2)"
@@ -485,7 +526,8 @@ def test_sympy_code_vocabulary():
     assert sympy_code(sympy.DiracDelta(x), ren) == "0.0"
     assert sympy_code(sympy.sqrt(x), ren) == "math.sqrt(x[0])"
     assert sympy_code(1 / x, ren) == "(1.0 / x[0])"
-    assert sympy_code(sympy.Piecewise((x, x > 0), (-x, True)), ren) == "(x[0] if x[0] > 0 else -x[0])"
+    pw = sympy.Piecewise((x, x > 0), (-x, True))
+    assert sympy_code(pw, ren) == "(x[0] if x[0] > 0 else -x[0])"
     with pytest.raises(ExprError, match="'x'"):
         sympy_code(x, {})
     with pytest.raises(ExprError):

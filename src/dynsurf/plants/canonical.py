@@ -18,13 +18,18 @@ be created with ``real=True`` (otherwise the derivative of ``abs`` involves ``re
 "Depends on the input" is decided robustly: the input must occur in the expression's free
 symbols, and then either the simplified derivative with respect to it is nonzero, or the
 simplified expression still contains it (a dependence through a discontinuity, e.g.
-``sign(v)``, whose derivative vanishes almost everywhere).  No global ``simplify`` runs on
-the derived coordinates themselves: they are only expanded (products distributed over sums;
-powers of sums are not multiplied out), which keeps the derivation cheap.
+``sign(v)``, whose derivative vanishes almost everywhere).  "Identically zero" is settled
+cheaply when the expression is clearly nonzero at a few sample points, and otherwise by
+``expand``, ``simplify`` and sympy's ``equals``.  The derived coordinates are neither
+simplified nor expanded: ``ż_i`` is the plain sum of ``(∂z_i/∂x_j) f_j`` (sympy merges like
+terms), which keeps them compact (expanding made a 5-state coupled chain 4x larger and 15x
+slower to derive).
 """
 
 from __future__ import annotations
 
+import math
+import random
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -85,22 +90,80 @@ def _drop_dirac(e: Any) -> Any:
     return e
 
 
-def _expand(e: Any) -> Any:
-    """Distribute products over sums (cheap normal form; powers of sums are kept)."""
-    return sympy.expand(e, multinomial=False, power_exp=False, power_base=False, log=False)
+def _probe_points(symbols: Sequence[Any], count: int = 3) -> list[dict[Any, Any]]:
+    """Fixed pseudo-random points, coordinates in ±[0.2, 1.8] (no special values).
+
+    A symbol declared positive (negative) gets a positive (negative) coordinate.
+    """
+    rng = random.Random(1729)
+    points = []
+    for _ in range(count):
+        point = {}
+        for s in symbols:
+            value = rng.choice((-1.0, 1.0)) * rng.uniform(0.2, 1.8)
+            if s.is_positive or s.is_nonnegative:
+                value = abs(value)
+            elif s.is_negative or s.is_nonpositive:
+                value = -abs(value)
+            point[s] = sympy.Float(value)
+        points.append(point)
+    return points
+
+
+def _clearly_nonzero(e: Any) -> bool:
+    """Whether ``e`` evaluates to a clearly nonzero number at one of a few sample points.
+
+    A fast path only: ``False`` means "not decided here" (e.g. a tiny coefficient).
+    """
+    symbols = sorted(e.free_symbols, key=lambda a: a.name)
+    for point in _probe_points(symbols):
+        try:
+            value = complex(e.xreplace(point).evalf())
+        except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+            continue  # not a number here (a pole, an undecided condition): no verdict
+        if math.isfinite(value.real) and math.isfinite(value.imag) and abs(value) > 1e-8:
+            return True
+    return False
+
+
+def _equal_up_to_rounding(a: Any, b: Any, rtol: float = 1e-12) -> bool:
+    """Whether ``a`` and ``b`` agree to ``rtol`` at sample points (for float coefficients,
+    where e.g. ``3*0.1`` and ``0.3`` differ in the last bit)."""
+    symbols = sorted(a.free_symbols | b.free_symbols, key=lambda s: s.name)
+    compared = 0
+    for point in _probe_points(symbols, count=5):
+        try:
+            va = complex(a.xreplace(point).evalf())
+            vb = complex(b.xreplace(point).evalf())
+        except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+            continue
+        if not all(math.isfinite(q) for q in (va.real, va.imag, vb.real, vb.imag)):
+            continue
+        if abs(va - vb) > rtol * max(abs(va), abs(vb), 1e-300):
+            return False
+        compared += 1
+    return compared >= 3
 
 
 def _is_zero(e: Any) -> bool:
-    """Whether ``e`` is identically zero (expand, then simplify, then sympy's ``equals``)."""
-    e = _drop_dirac(sympy.sympify(e) if not isinstance(e, sympy.Basic) else e)
+    """Whether ``e`` is identically zero.
+
+    Sample points first (a clearly nonzero value settles it cheaply), then ``expand``,
+    ``simplify`` and sympy's ``equals``.
+    """
+    e = _drop_dirac(e)
     if e == 0:
         return True
-    if _expand(e) == 0:
+    if e.is_number and e.is_zero is False:
+        return False
+    if _clearly_nonzero(e):
+        return False
+    if sympy.expand(e) == 0:
         return True
-    s = sympy.simplify(e)
-    if s == 0:
+    simple = sympy.simplify(e)
+    if simple == 0:
         return True
-    return s.equals(0) is True
+    return simple.equals(0) is True
 
 
 def depends_on(e: sympy.Expr, s: sympy.Symbol) -> bool:
@@ -122,11 +185,7 @@ def depends_on(e: sympy.Expr, s: sympy.Symbol) -> bool:
     bool
         ``True`` when ``e`` depends on ``s``.
     """
-    if s not in e.free_symbols:
-        return False
-    if not _is_zero(sympy.diff(e, s)):
-        return True
-    return s in sympy.simplify(e).free_symbols
+    return _free_of(e, s) is None
 
 
 def _free_of(e: Any, s: Any) -> Any | None:
@@ -140,12 +199,12 @@ def _free_of(e: Any, s: Any) -> Any | None:
 
 
 def _lie_derivative(z: Any, states: Sequence[Any], f: Sequence[Any], t: Any) -> Any:
-    """``ż = Σ_j (∂z/∂x_j) f_j + ∂z/∂t``, DiracDelta terms dropped, expanded."""
+    """``ż = Σ_j (∂z/∂x_j) f_j + ∂z/∂t``, DiracDelta terms dropped (not expanded)."""
     free = z.free_symbols
     terms = [sympy.diff(z, x) * fx for x, fx in zip(states, f, strict=True) if x in free]
     if t in free:
         terms.append(sympy.diff(z, t))
-    return _expand(_drop_dirac(sympy.Add(*terms)))
+    return _drop_dirac(sympy.Add(*terms))
 
 
 def _as_expr(value: Any, field: str) -> Any:
@@ -264,7 +323,9 @@ def compare_coordinates(
     list of str
         One one-line message per ``i`` where ``given_i − derived_i`` does not simplify to 0
         (index, both expressions, simplified difference); a single message if the counts
-        differ; ``[]`` when all agree.
+        differ; ``[]`` when all agree.  With float coefficients, agreement to 1e-12
+        (relative) at sample points also counts as equal, since sympy's float arithmetic
+        leaves last-bit residues (``3*0.1 − 0.3 = 5.6e-17``).
     """
     if len(given) != len(derived):
         return [
@@ -277,9 +338,13 @@ def compare_coordinates(
         diff = _drop_dirac(a - b)
         if _is_zero(diff):
             continue
+        floats = a.has(sympy.Float) or b.has(sympy.Float)
+        if floats and _equal_up_to_rounding(_drop_dirac(a), _drop_dirac(b)):
+            continue
+        shown = sympy.simplify(diff) if sympy.count_ops(diff) <= 400 else diff
         out.append(
             f"{field}[{i}]: the given z{i + 1} = {_short(a)} differs from the derived "
-            f"z{i + 1} = {_short(b)} (given − derived = {_short(sympy.simplify(diff))})"
+            f"z{i + 1} = {_short(b)} (given − derived = {_short(shown)})"
         )
     return out
 

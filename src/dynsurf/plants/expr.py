@@ -648,7 +648,7 @@ def parse(source: str, names: Iterable[str], field: str) -> Expr:
         allowed; also for a syntax error, an empty text, a text over :data:`MAX_LENGTH`
         characters or a tree deeper than :data:`MAX_DEPTH`.
     """
-    declared = tuple(dict.fromkeys(names))
+    declared = tuple(dict.fromkeys(str(n) for n in names))
     if isinstance(source, bool) or not isinstance(source, str | int | float):
         raise ExprError(f"{field}: expected an expression string, got {type(source).__name__}")
     text = source if isinstance(source, str) else repr(source)
@@ -675,7 +675,10 @@ def parse(source: str, names: Iterable[str], field: str) -> Expr:
     if _depth_exceeds(tree.body, MAX_DEPTH):
         raise _fail(field, text, f"nested too deeply (at most {MAX_DEPTH} levels)")
     checker = _Validator(body, declared)
-    checker.value(tree.body)
+    try:
+        checker.value(tree.body)
+    except RecursionError:  # only from a caller already deep in its own stack
+        raise _fail(field, text, f"nested too deeply (at most {MAX_DEPTH} levels)") from None
     if checker.offences:
         _, reason = min(checker.offences, key=lambda o: o[0])
         raise _fail(field, text, reason)
