@@ -178,6 +178,15 @@ def with_overrides(sc: Scenario, overrides: dict[str, Any], src: str = "override
     return new.model_copy(update={"provenance": sc.provenance})
 
 
+def _with(self: Scenario, **overrides: Any) -> Scenario:
+    """Return a copy with dotted-path overrides, e.g. ``sc.with_(**{"actuator.v_max": 10})``."""
+    return with_overrides(self, overrides)
+
+
+# the method lives here, beside with_overrides: the schema knows nothing of loading
+Scenario.with_ = _with  # type: ignore[attr-defined]
+
+
 def parse_value(text: str) -> Any:
     """Parse the right-hand side of ``--set key=value`` as a TOML value (fallback: string)."""
     try:

@@ -739,13 +739,3 @@ class Scenario(_Strict):
         c = self.controller
         return c.nn_inputs if c.nn_inputs is not None else [
             f"z{i}" for i in range(1, self.plant.order + 1)]
-
-
-def _with(self: Scenario, **overrides: Any) -> Scenario:
-    """Return a copy with dotted-path overrides, e.g. ``sc.with_(**{"actuator.v_max": 10})``."""
-    from dynsurf.scenarios.loader import with_overrides
-
-    return with_overrides(self, overrides)
-
-
-Scenario.with_ = _with  # type: ignore[attr-defined]
