@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import dynsurf as ds
+from conftest import canonical_linear_plant
 from dynsurf.engine.batch import BatchResult, draw_overrides, with_overrides_many
 from dynsurf.engine.dispatch import run_kernel
 from dynsurf.engine.layout import ACC_SIZE, DIVERGED, IP_NSIG
@@ -32,7 +33,7 @@ MIXED = [
     {},
     {"actuator.v_max": 6.0},
     {"controller.k": [14.0, 6.0]},
-    {"plant.m": 0.21, "plant.c": 5.0},
+    {"plant.params.m": 0.21, "plant.params.c": 5.0},
     {"plant.x0": [0.05, -0.1]},
     {"reference.terms[0].amplitude": -0.35, "reference.offset": 0.35},
     {"controller.scheme": "S2", "actuator.v_max": 9.0},
@@ -117,8 +118,8 @@ def test_a_diverging_member_gets_its_status_and_the_others_are_unaffected():
         {"simulation.divergence_bound": 0.5},  # |v| exceeds 0.5 at once: stops, same layout
         {"actuator.v_max": 8.0},
         # an open-loop unstable plant that a tiny v_max cannot hold (a layout of its own)
-        {"plant": {"type": "canonical_linear", "a": [-50.0, -50.0], "b": 1.0,
-                   "x0": [0.01, 0.0]}, "actuator.v_max": 0.01, "controller.scheme": "S2"},
+        {"plant": canonical_linear_plant([-50.0, -50.0], 1.0, [0.01, 0.0]),
+         "actuator.v_max": 0.01, "controller.scheme": "S2"},
     ]
     br = ds.simulate_batch(base, ovs)
     assert br.groups == 2
@@ -138,9 +139,8 @@ def test_heterogeneous_layouts_are_grouped_and_each_run_matches():
         {},
         {"controller.nn_inputs": ["z1", "z2", "e", "s2", "int_e"]},
         {"actuator.v_max": 11.0},
-        {"controller.nn_inputs": ["z1", "z2", "e", "s2", "int_e"], "plant.k": 2.0},
-        {"plant": {"type": "canonical_linear", "a": [1.0, 2.0, 3.0], "b": 2.0,
-                   "x0": [0.1, 0.0, 0.0]},
+        {"controller.nn_inputs": ["z1", "z2", "e", "s2", "int_e"], "plant.params.k": 2.0},
+        {"plant": canonical_linear_plant([1.0, 2.0, 3.0], 2.0, [0.1, 0.0, 0.0]),
          "controller.k": [5.0, 5.0, 5.0], "controller.tau": [0.01, 0.01]},
         {"simulation.timing": "sampled", "simulation.Ts": 2e-3},
     ]
@@ -152,11 +152,11 @@ def test_heterogeneous_layouts_are_grouped_and_each_run_matches():
 
 def test_fast_overrides_build_the_same_scenarios_as_with_overrides():
     base = _base()
-    ovs = [*MIXED, {"plant": {"type": "canonical_linear", "a": [1.0, 2.0], "b": 1.0}},
+    ovs = [*MIXED, {"plant": canonical_linear_plant([1.0, 2.0], 1.0)},
            {"controller.lambda": 2.0, "controller.k[1]": 7.5}]
     assert with_overrides_many(base, ovs) == [base.with_(**ov) for ov in ovs]
-    with pytest.raises(ds.ScenarioError, match=r"overrides\[1\]: field plant.m"):
-        with_overrides_many(base, [{}, {"plant.m": 0.0}])
+    with pytest.raises(ds.ScenarioError, match=r"overrides\[1\]: field plant.params.m"):
+        with_overrides_many(base, [{}, {"plant.params.m": math.nan}])
 
 
 def test_scenarios_argument_and_tables():
@@ -174,14 +174,15 @@ def test_scenarios_argument_and_tables():
 
 def test_monte_carlo_draws_are_reproducible_and_in_range():
     base = _base(0.2)
-    draws = {"plant.m": ("rel_uniform", -0.3, 0.3), "plant.c": ("rel_uniform", -0.3, 0.3),
-             "plant.k": ("uniform", 2.0, 5.0)}
+    draws = {"plant.params.m": ("rel_uniform", -0.3, 0.3),
+             "plant.params.c": ("rel_uniform", -0.3, 0.3),
+             "plant.params.k": ("uniform", 2.0, 5.0)}
     a = ds.monte_carlo(base, draws, n=6, seed=7)
     b = ds.monte_carlo(base, draws, n=6, seed=7)
     assert a.overrides == b.overrides and a.metrics == b.metrics
-    ms = np.array([o["plant.m"] for o in a.overrides])
+    ms = np.array([o["plant.params.m"] for o in a.overrides])
     assert np.all((ms >= 0.3 * 0.7) & (ms <= 0.3 * 1.3)) and np.unique(ms).size == 6
-    ks = np.array([o["plant.k"] for o in a.overrides])
+    ks = np.array([o["plant.params.k"] for o in a.overrides])
     assert np.all((ks >= 2.0) & (ks <= 5.0))
     assert draw_overrides(base, draws, 6, seed=8) != a.overrides
     custom = ds.monte_carlo(base, lambda rng, i: {"actuator.v_max": 10.0 + i}, n=2, seed=0)
@@ -199,20 +200,20 @@ def test_bad_input_is_one_line_value_error():
     with pytest.raises(ValueError, match="solver must be 'rk4'"):
         ds.simulate_batch(base, [{"simulation.solver": "adaptive"}])
     with pytest.raises(ValueError, match="distribution must be one of"):
-        ds.monte_carlo(base, {"plant.m": ("beta", 0.0, 1.0)}, n=2)
+        ds.monte_carlo(base, {"plant.params.m": ("beta", 0.0, 1.0)}, n=2)
     with pytest.raises(ValueError, match="no field 'mass'"):
-        ds.monte_carlo(base, {"plant.mass": ("rel_uniform", -0.1, 0.1)}, n=2)
+        ds.monte_carlo(base, {"plant.params.mass": ("rel_uniform", -0.1, 0.1)}, n=2)
     with pytest.raises(ValueError, match="n must be an integer"):
-        ds.monte_carlo(base, {"plant.m": ("rel_uniform", -0.1, 0.1)}, n=0)
+        ds.monte_carlo(base, {"plant.params.m": ("rel_uniform", -0.1, 0.1)}, n=0)
     with pytest.raises(ValueError) as info:
         ds.simulate_batch(base, [{"actuator.v_max": -1.0}])
     assert "\n" not in str(info.value)
     # a bad run after good ones (validated while earlier runs compute) still names itself,
     # and the base scenario the runs are built from is left untouched
-    ok = [{"plant.m": 0.2 + 0.01 * i} for i in range(12)]
-    with pytest.raises(ds.ScenarioError, match=r"overrides\[12\]: field plant.m"):
-        ds.simulate_batch(base, [*ok, {"plant.m": -1.0}, {}], workers=2)
-    assert base.plant.m == _base(0.1).plant.m
+    ok = [{"plant.params.m": 0.2 + 0.01 * i} for i in range(12)]
+    with pytest.raises(ds.ScenarioError, match=r"overrides\[12\]: field plant.params.m"):
+        ds.simulate_batch(base, [*ok, {"plant.params.m": math.nan}, {}], workers=2)
+    assert base.plant.params["m"] == _base(0.1).plant.params["m"]
     assert ds.simulate_batch(base, ok[:2]).ok.all()
 
 

@@ -10,7 +10,7 @@ import pytest
 from scipy.linalg import expm
 
 import dynsurf as ds
-from conftest import p1_dict
+from conftest import canonical_linear_plant, p1_dict
 from dynsurf.engine import dispatch
 from dynsurf.engine.layout import DIVERGED, IP_NW
 from dynsurf.engine.python_plant import PythonPlant
@@ -22,7 +22,7 @@ def _linear_loop(dt: float, t_final: float = 2.0):
     constant reference, so x(t) has the closed form expm."""
     return ds.from_dict(p1_dict(
         simulation__t_final=t_final, simulation__dt=dt,
-        plant__a=[2.0, 1.0], plant__x0=[0.3, -0.2],
+        plant=canonical_linear_plant([2.0, 1.0], 1.0, [0.3, -0.2]),
         reference={"type": "step", "amplitude": 1.0},
         controller__scheme="S2", controller__robust_term=False,
         controller__k=[2.0, 3.0], controller__tau=[0.2]))
@@ -107,7 +107,8 @@ def test_order_n_recursion_satisfies_its_defining_equations(n):
     k = {2: [10.0] * 2, 3: [6.0] * 3, 4: [3.0] * 4}[n]
     lam, tau = 0.5, 0.02
     sc = ds.from_dict(p1_dict(
-        simulation__t_final=4.0, simulation__dt=2e-4, plant__a=a, plant__x0=[0.1] + [0.0] * (n - 1),
+        simulation__t_final=4.0, simulation__dt=2e-4,
+        plant=canonical_linear_plant(a, 1.0, [0.1] + [0.0] * (n - 1)),
         controller__k=k, controller__tau=[tau] * (n - 1), controller__lambda=lam))
     res = ds.simulate(sc)
     assert res.ok
@@ -142,7 +143,7 @@ def test_order_n_recursion_satisfies_its_defining_equations(n):
 def test_divergence_stops_with_time_signal_value_and_keeps_data():
     sc = ds.from_dict(p1_dict(
         simulation__t_final=10.0, simulation__dt=1e-3, simulation__divergence_bound=1e3,
-        plant__a=[-4.0, 0.0], plant__x0=[1.0, 0.0],
+        plant=canonical_linear_plant([-4.0, 0.0], 1.0, [1.0, 0.0]),
         actuator={"type": "saturation", "v_max": 0.1},
         reference={"type": "step", "amplitude": 0.0}))
     with pytest.warns(RuntimeWarning, match="diverged at t ="):
@@ -160,7 +161,7 @@ def test_divergence_stops_with_time_signal_value_and_keeps_data():
 
 def test_python_plant_runs_the_same_loop():
     sc = _smd(**{"simulation.t_final": 0.3})
-    m, c, k = sc.plant.m, sc.plant.c, sc.plant.k
+    m, c, k = (sc.plant.params[name] for name in ("m", "c", "k"))
 
     def f(t, x, v, prm):
         return np.array([x[1], (-k * x[0] - c * x[1] + v) / m + 0.1 * math.sin(2 * math.pi * t)])

@@ -16,11 +16,6 @@ from dynsurf.engine.simulate import pack
 HYST = {"type": "backlash_hysteresis", "c": 3.1635, "xi": 5.0, "B": 0.345}
 
 
-def term(coef, *factors):
-    """A coupled-plant term ``coef · Π fn(var)``."""
-    return {"coef": coef, "factors": [{"fn": fn, "var": var} for fn, var in factors]}
-
-
 def sub_ctrl(k, alpha, **kw):
     d = {"k": k, "alpha": alpha, "gamma": 1.0, "tau": 1.0, "beta": 2.0, "leakage": 0.1,
          "mu": 1.0, "rho_hat0": 0.0, "ppc": {"rho0": 3.0, "rho_inf": 0.3, "l": 1.0,
@@ -34,13 +29,14 @@ def sub_ctrl(k, alpha, **kw):
 N3 = {
     "scenario": {"name": "test/n3", "study": "test"},
     "simulation": {"t_final": 6.0, "dt": 1e-3, "t_window": 4.0},
-    "plant": {"type": "coupled_mimo", "subsystems": [
-        {"x0": [0.2, 0.0, 0.0],
-         "f": [[], [], [term(-1.0, ("id", "x1_1")), term(0.5, ("sin", "x2_1"))]]},
-        {"x0": [-0.1, 0.0],
-         "f": [[term(0.2, ("id", "x1_1"))], [term(-1.0, ("id", "x2_1")),
-                                              term(0.3, ("cos", "x1_2"))]],
-         "g": [1.0, 2.0], "d": [[], [term(0.1, ("sin", "t"))]]}]},
+    "plant": {"type": "expr", "states": ["x1_1", "x1_2", "x1_3", "x2_1", "x2_2"],
+              "inputs": ["u1", "u2"], "outputs": ["x1_1", "x2_1"],
+              "strict_feedback": {
+                  "f": ["0", "0", "-x1_1 + 0.5*sin(x2_1)", "0.2*x1_1",
+                        "-x2_1 + 0.3*cos(x1_2)"],
+                  "g": ["1", "1", "1", "1", "2"],
+                  "d": ["0", "0", "0", "0", "0.1*sin(t)"]},
+              "x0": [0.2, 0.0, 0.0, -0.1, 0.0]},
     "actuator": HYST,
     "references": [{"type": "sinusoids", "terms": [{"amplitude": 0.5, "omega": 1.0}]},
                    {"type": "sinusoids", "terms": [{"amplitude": 0.3, "omega": 2.0}]}],
@@ -66,7 +62,7 @@ def n3(**over):
 
 
 def _plant_rhs(t, x, u):
-    """The N3 plant written out by hand (independently of the term evaluator)."""
+    """The N3 plant written out by hand (independently of the expression compiler)."""
     x11, x12, x13, x21, x22 = x
     return np.array([x12, x13, -x11 + 0.5 * math.sin(x21) + u[0],
                      0.2 * x11 + x22, -x21 + 0.3 * math.cos(x12) + 0.1 * math.sin(t) + 2.0 * u[1]])
@@ -205,9 +201,12 @@ def _drift_case(slope, e0, rho0=2.0, rho_inf=1.0, l=1.0, delta=0.5, dt=1e-4):
     d = {
         "scenario": {"name": "test/drift", "study": "test"},
         "simulation": {"t_final": 3.0, "dt": dt},
-        "plant": {"type": "coupled_mimo", "subsystems": [
-            {"x0": [0.1, 0.0], "f": [[], []], "g": [1.0, 1e-9]},
-            {"x0": [e0, 0.0], "f": [[term(slope)], []], "g": [1.0, 1e-9]}]},
+        "plant": {"type": "expr", "states": ["x1_1", "x1_2", "x2_1", "x2_2"],
+                  "inputs": ["u1", "u2"], "outputs": ["x1_1", "x2_1"],
+                  "params": {"slope": slope},
+                  "strict_feedback": {"f": ["0", "0", "slope", "0"],
+                                      "g": ["1", "1e-9", "1", "1e-9"]},
+                  "x0": [0.1, 0.0, e0, 0.0]},
         "actuator": HYST,
         "references": [{"type": "step", "amplitude": 0.0}, {"type": "step", "amplitude": 0.0}],
         "controller": {"type": "liu2016", "variant": "printed", "subsystems": [
@@ -281,7 +280,8 @@ def test_sampled_timing_runs():
     ({"controller.subsystems.0.alpha": [0.02]}, "alpha"),
     ({"controller.subsystems.1.gamma": [1.0, 2.0, 3.0]}, "gamma"),
     ({"references": N3["references"][:1]}, "references"),
-    ({"actuator": {"type": "saturation", "v_max": 1.0}}, "backlash_hysteresis"),
+    # no backlash block to default c̄ from: c_bar must be given
+    ({"actuator": {"type": "saturation", "v_max": 1.0}}, "subsystems[0].c_bar is required"),
     ({"actuator": {**HYST, "B": 4.0}}, "actuator.B"),
     ({"actuator": {**HYST, "c": [3.0, 3.0, 3.0]}}, "actuator.c"),
     ({"controller.step1_nn": True}, "step-1 network"),
@@ -302,7 +302,7 @@ def test_network_inputs_are_checked():
            "width": 1.0}
     with pytest.raises(ds.ScenarioError, match="earlier subsystem"):
         n3(**{"controller.subsystems.1.networks": [net]})
-    with pytest.raises(ds.ScenarioError, match="unknown variable"):
+    with pytest.raises(ds.ScenarioError, match="unknown signal 'x3_1'"):
         n3(**{"controller.subsystems.1.networks": [{**net, "inputs": ["x3_1"]}]})
     with pytest.raises(ds.ScenarioError, match="one value per input"):
         n3(**{"controller.subsystems.1.networks": [{**net, "lo": [-1.0, -1.0, -1.0]}]})

@@ -14,8 +14,15 @@ from dynsurf.studies.common import P2_COLUMNS, write_metrics_csv
 def test_scenario_holds_the_parameter_sheet():
     sc = ds.scenario("liu2016/mimo3")
     c = sc.controller
-    assert sc.plant.type == "liu2016_eq60" and sc.plant.orders == [2, 2, 2]
-    assert sc.plant.x0 == [[1.0, -1.0], [0.5, -0.5], [0.5, 1.0]]
+    assert sc.plant.type == "expr" and sc.plant.orders == [2, 2, 2]
+    assert sc.plant.outputs == ["x1_1", "x2_1", "x3_1"]
+    assert sc.plant.x0 == [1.0, -1.0, 0.5, -0.5, 0.5, 1.0]
+    # eq. 60's printed coefficients a_0..a_9, gains g_{j,2} and disturbance amplitudes
+    prm = sc.plant.params
+    assert [prm[f"a{i}"] for i in range(10)] == [20.0, 8.0, 8.0, 20.0, 10.6, 5.3, 5.3, 20.0,
+                                                 5.3, 5.3]
+    assert [prm[f"g{j}"] for j in (1, 2, 3)] == [1.0, 0.7, 1.2]
+    assert [prm[f"b{j}"] for j in (1, 2, 3)] == [0.1, 0.5, 0.5]
     assert [s.k for s in c.subsystems] == [[15.0, 15.0], [12.0, 12.0], [20.0, 20.0]]
     assert [s.alpha for s in c.subsystems] == [[0.005], [0.005], [0.01]]
     assert [s.gamma for s in c.subsystems] == [3.0, 3.0, 1.0]

@@ -19,10 +19,19 @@ t_final = 1.0
 dt = 1e-3
 
 [plant]
-type = "spring_mass_damper"
+type = "expr"
+states = ["x1", "x2"]
+inputs = ["v"]
+outputs = ["x1"]
+f = ["x2", "(-k*x1 - c*x2 + v)/m + E_amp*sin(E_omega*t)"]
+x0 = [0.0, 0.0]
+
+[plant.params]
 m = 1.0
 c = 2.0
 k = 3.0
+E_amp = 0.1
+E_omega = 6.283185307179586
 
 [actuator]
 type = "saturation"
@@ -47,15 +56,29 @@ r = [1.0, 5.0, 5.0, -0.1]
 CASES = [
     ("dt = 1e-3", "dt = -1e-3", "simulation.dt", "greater than 0"),
     ("dt = 1e-3", "dt = 0.0", "simulation.dt", "greater than 0"),
-    ("v_max = 14.0", "v_max = -2.0", "actuator.v_max", "greater than 0"),
+    ("v_max = 14.0", "v_max = -2.0", "actuator.v_max", "must be > 0"),
+    pytest.param("v_max = 14.0", 'v_max = "abc"', "field actuator.v_max:", "number",
+                 marks=pytest.mark.xfail(
+                     strict=True, reason="library bug: scenarios/loader.py _loc keeps "
+                     "pydantic's union labels ('field actuator.tagged-union[SaturationAct,"
+                     "...].v_max.float')")),
     ("tau = [0.01]", "tau = [0.0]", "controller.tau[0]", "greater than 0"),
     ("tau = [0.01]", "tau = [0.01, 0.01]", "tau must hold", "1 values"),
     ("k = [10.0, 8.0]", "k = [10.0, 8.0, 3.0]", "controller", "order 2"),
-    ("m = 1.0", "m = nan", "plant.m", "finite"),
-    ("m = 1.0", 'm = "heavy"', "plant.m", "number"),
-    ("m = 1.0\n", "", "plant.m", "missing required key"),
-    ("c = 2.0", "c = 2.0\nmass = 3.0", "plant.mass", "unknown key"),
-    ('type = "spring_mass_damper"', 'type = "spring"', "plant", "spring_mass_damper"),
+    ("m = 1.0", "m = nan", "plant.params.m", "finite"),
+    ("m = 1.0", 'm = "heavy"', "plant.params.m", "number"),
+    ("x0 = [0.0, 0.0]\n", "", "plant.x0", "missing required key"),
+    ('f = ["x2", "(-k*x1 - c*x2 + v)/m + E_amp*sin(E_omega*t)"]\n', "", "plant",
+     "exactly one of f"),
+    ("x0 = [0.0, 0.0]", "x0 = [0.0, 0.0]\nmass = 3.0", "plant.mass", "unknown key"),
+    # the removed built-in kinds are refused, naming the plant language that replaced them
+    ('type = "expr"', 'type = "spring_mass_damper"', "plant", "'expr'"),
+    ("x0 = [0.0, 0.0]", "x0 = [0.0]", "plant.x0", "one value per state"),
+    ("/m + E_amp", "/mass + E_amp", "plant.f[1]", "unknown name 'mass'"),
+    ("sin(E_omega*t)", "__import__(E_omega*t)", "plant.f[1]", "'__import__' is not allowed"),
+    ("sin(E_omega*t)", "sin(E_omega*t", "plant.f[1]", "syntax error"),
+    ('inputs = ["v"]', 'inputs = ["c"]', "plant.params", "already declared"),
+    ('f = ["x2", ', 'f = ["x1", ', "plant", "relative degree"),
     ("t_final = 1.0", "t_final = inf", "simulation.t_final", "finite"),
     ("lambda = 1.0", "lambda = -1.0", "controller.lambda", "greater than or equal to 0"),
     ("r = [1.0, 5.0, 5.0, -0.1]", "r = [1.0, 5.0, 0.0, -0.1]", "controller.r", "r3"),
@@ -86,7 +109,7 @@ def test_the_unmodified_base_file_is_valid(tmp_path):
     path = tmp_path / "good.toml"
     path.write_text(BASE_TOML)
     sc = load(path)
-    assert sc.plant.m == 1.0 and sc.controller.lambda_ == 1.0
+    assert sc.plant.params["m"] == 1.0 and sc.controller.lambda_ == 1.0
 
 
 def test_not_toml_and_missing_file(tmp_path):
@@ -111,7 +134,17 @@ def test_overrides_are_validated_and_named():
 
 def test_provenance_is_kept():
     sc = ds.scenario("chen2016/smd-case1")
-    assert sc.provenance["plant.m"]["tag"] in ("inferred", "unknown")
-    assert sc.provenance["plant.m"]["note"]
+    assert sc.provenance["plant.params.m"]["tag"] in ("inferred", "unknown")
+    assert sc.provenance["plant.params.m"]["note"]
     again = sc.with_(**{"actuator.v_max": 10.0})
     assert again.provenance == sc.provenance and again.actuator.v_max == 10.0
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "library: plant parameters are unconstrained floats and the class check is symbolic, so "
+    "m = 0 (input gain 1/m) validates and the run fails only at t = dt with NaN; the former "
+    "spring_mass_damper kind refused m <= 0 on validation"))
+def test_a_parameter_that_makes_the_input_gain_singular_is_refused():
+    sc = ds.scenario("chen2016/smd-case1")
+    with pytest.raises(ds.ScenarioError, match="plant.params.m"):
+        sc.with_(**{"plant.params.m": 0.0})

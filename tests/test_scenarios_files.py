@@ -14,6 +14,7 @@ from typing import Any
 import pytest
 
 import dynsurf as ds
+from conftest import smd_plant
 from dynsurf.scenarios.loader import TAGS, resolve
 
 CHEN = ["chen2016/smd-case1", "chen2016/smd-case2", "chen2016/fj-step", "chen2016/fj-trapezoid"]
@@ -41,13 +42,13 @@ SWEEPS = {
 # Values the paper leaves open (spec §1.9, §4): each must be written as {value, tag, note}
 # with a tag other than "confirmed".
 UNKNOWNS = {
-    "chen2016/smd-case1": ["simulation.t_final", "simulation.dt", "plant.m", "plant.c",
-                           "plant.k", "controller.lambda", "controller.varpi", "controller.W0",
-                           "controller.nn_inputs"],
-    "chen2016/smd-case2": ["simulation.t_final", "simulation.dt", "plant.m", "plant.c",
-                           "plant.k", "actuator.v_max", "controller.lambda",
-                           "controller.varpi", "controller.W0", "controller.nn_inputs",
-                           "study.v_max_sweep"],
+    "chen2016/smd-case1": ["simulation.t_final", "simulation.dt", "plant.params.m",
+                           "plant.params.c", "plant.params.k", "controller.lambda",
+                           "controller.varpi", "controller.W0", "controller.nn_inputs"],
+    "chen2016/smd-case2": ["simulation.t_final", "simulation.dt", "plant.params.m",
+                           "plant.params.c", "plant.params.k", "actuator.v_max",
+                           "controller.lambda", "controller.varpi", "controller.W0",
+                           "controller.nn_inputs", "study.v_max_sweep"],
     "chen2016/fj-step": ["simulation.t_final", "simulation.dt", "reference.amplitude",
                          "controller.lambda", "controller.W0", "controller.nn_inputs"],
     "chen2016/fj-trapezoid": ["simulation.dt", "controller.lambda", "controller.W0",
@@ -136,8 +137,12 @@ def test_printed_smd_parameters(name):
                                                                    0.01, 5.0, 0.01)
     assert c.r == [1.0, 5.0, 5.0, -0.1]
     p = sc.plant
-    assert (p.disturbance_amplitude, p.x0) == (0.1, [0.0, 0.0])
-    assert math.isclose(p.disturbance_omega, 2 * math.pi)
+    assert (p.params["E_amp"], p.x0) == (0.1, [0.0, 0.0])
+    assert math.isclose(p.params["E_omega"], 2 * math.pi)
+    # P1 eqs. 65-66, the same plant as the tests' smd_plant helper builds
+    want = smd_plant(p.params["m"], p.params["c"], p.params["k"])
+    for key in ("type", "states", "inputs", "outputs", "f", "params", "x0"):
+        assert getattr(p, key) == want[key], key
     assert sc.actuator.type == "saturation"
 
 
@@ -145,7 +150,8 @@ def test_printed_smd_parameters(name):
 def test_printed_robot_parameters(name):
     sc = ds.load(name)
     p, c = sc.plant, sc.controller
-    assert (p.MgL, p.I, p.J, p.K, p.x0) == (5.0, 1.0, 1.0, 40.0, [0.0] * 4)
+    assert [p.params[k] for k in ("MgL", "I", "J", "K")] == [5.0, 1.0, 1.0, 40.0]
+    assert p.x0 == [0.0] * 4 and p.order == 4 and p.outputs == ["q"]
     assert (c.k, c.tau, c.delta, c.sigma, c.Gamma, c.varpi, c.eps_hat0) == (
         [0.5, 8.0, 8.0, 2.0], [0.01] * 3, 0.1, 0.01, 5.0, 0.01, 0.01)
     assert c.r == [10.0, 10.0, 1.0, -1.0]

@@ -25,7 +25,7 @@ metrics = ["IAE"]
 "simulation.t_final" = 1.0
 
 [[params]]
-path = "plant.k"
+path = "plant.params.k"
 distribution = { kind = "uniform", low = 2.625, high = 4.875 }
 """
 
@@ -58,4 +58,4 @@ def test_dask_sweep_survives_a_killed_worker(tmp_path):
     got = read_results(tmp_path / "out").to_pydict()
     want = read_results(ref).to_pydict()
     assert got["run_id"] == list(range(16))
-    assert got["IAE"] == want["IAE"] and got["plant.k"] == want["plant.k"]
+    assert got["IAE"] == want["IAE"] and got["plant.params.k"] == want["plant.params.k"]

@@ -28,8 +28,8 @@ from dynsurf.sweeps.cli import main as sweep_main
 
 pytest.importorskip("pyarrow")
 
-# canonical linear plant z'' = -a0 z1 - a1 z2 + v: open-loop unstable for a0 < 0, and the
-# controller of the test scenario loses it below a0 ≈ -150 (measured): some draws diverge.
+# canonical linear plant z'' = -a1 z1 - a2 z2 + b v: open-loop unstable for a1 < 0, and the
+# controller of the test scenario loses it below a1 ≈ -150 (measured): some draws diverge.
 DIVERGING = """
 name = "diverging"
 base = "base.toml"
@@ -41,7 +41,7 @@ metrics = ["IAE", "max_abs_e"]
 signals = ["u"]
 
 [[params]]
-path = "plant.a[0]"
+path = "plant.params.a1"
 distribution = { kind = "uniform", low = -400.0, high = 0.0 }
 """
 
@@ -52,9 +52,16 @@ name = "test/linear"
 t_final = 2.0
 dt = 1e-3
 [plant]
-type = "canonical_linear"
-a = [1.0, 0.0]
+type = "expr"
+states = ["x1", "x2"]
+inputs = ["v"]
+outputs = ["x1"]
+f = ["x2", "-a1*x1 - a2*x2 + b*v"]
 x0 = [0.1, 0.0]
+[plant.params]
+a1 = 1.0
+a2 = 0.0
+b = 1.0
 [actuator]
 type = "none"
 [reference]
@@ -85,7 +92,7 @@ metrics = ["IAE", "IAV"]
 "simulation.t_final" = 1.0
 
 [[params]]
-path = "plant.m"
+path = "plant.params.m"
 distribution = { kind = "uniform", low = 0.21, high = 0.39 }
 """
 
@@ -107,17 +114,17 @@ def test_diverging_draws_are_rows_with_their_status(tmp_path):
     assert rep.complete and not rep.failed
     rows = _rows(tmp_path / "out")
     assert rows["run_id"] == list(range(12))
-    a0 = np.array(rows["plant.a[0]"])
+    a1 = np.array(rows["plant.params.a1"])
     div = np.array([s.startswith("diverged at t=") for s in rows["status"]])
     assert div.any() and (~div).any(), rows["status"]
     not_ok = {s for s, d in zip(rows["status"], div, strict=True) if d}
     assert set(rows["status"]) - {"ok"} == not_ok
-    assert a0[div].max() < a0[~div].min()            # it is the unstable draws that diverge
+    assert a1[div].max() < a1[~div].min()            # it is the unstable draws that diverge
     assert rep.status_counts == {"ok": int((~div).sum()), "diverged": int(div.sum())}
     # each row equals a single run of the same scenario, status included
     base = ds.load(tmp_path / "base.toml")
     for i in (int(np.argmax(div)), int(np.argmin(div))):
-        res = ds.simulate(base.with_(**{"plant.a[0]": rows["plant.a[0]"][i]}),
+        res = ds.simulate(base.with_(**{"plant.params.a1": rows["plant.params.a1"][i]}),
                           on_failure="ignore")
         assert rows["IAE"][i] == res.metrics()["IAE"]
         assert rows["status_code"][i] == res.status.code
@@ -134,7 +141,7 @@ def test_exception_inside_a_run_is_an_error_row(tmp_path, monkeypatch):
     real = sim.simulate
 
     def flaky(sc, **kw):
-        if sc.plant.m > 0.3:
+        if sc.plant.params["m"] > 0.3:
             raise RuntimeError("boom\nsecond line")
         return real(sc, **kw)
 
@@ -147,7 +154,7 @@ def test_exception_inside_a_run_is_an_error_row(tmp_path, monkeypatch):
     rep = run_sweep(spec, tmp_path / "out", workers=0, progress=False)
     assert rep.complete
     rows = _rows(tmp_path / "out")
-    for m, st, iae in zip(rows["plant.m"], rows["status"], rows["IAE"], strict=True):
+    for m, st, iae in zip(rows["plant.params.m"], rows["status"], rows["IAE"], strict=True):
         if m > 0.3:
             assert st == "error: RuntimeError: boom second line" and math.isnan(iae)
         else:
@@ -199,7 +206,7 @@ def test_sigkill_then_rerun_gives_every_row_once_with_the_same_values(tmp_path):
     assert f"{n_before} chunks already done, {5 - n_before} computed now" in done.stdout
     a, b = _rows(ref), _rows(out)
     assert b["run_id"] == list(range(10))                 # no duplicate, none missing
-    for col in ("plant.m", "IAE", "IAV", "status"):
+    for col in ("plant.params.m", "IAE", "IAV", "status"):
         assert a[col] == b[col], col                      # bit-identical values
     assert not list((out / "runs").glob(".*.tmp"))
 
@@ -273,7 +280,7 @@ values = ["S1", "S3"]
 path = "controller.k[0]"
 values = [2.0, 4.0]
 [[grid]]
-path = "plant.a[1]"
+path = "plant.params.a2"
 range = { start = 0.0, stop = 2.0, num = 3 }
 """
     spec = _spec(tmp_path, text)
@@ -285,7 +292,8 @@ range = { start = 0.0, stop = 2.0, num = 3 }
     ser = read_series(out, i)
     sc = make_plan(load_spec(spec)).loaded.base.with_(
         **{"controller.scheme": rows["controller.scheme"][i],
-           "controller.k[0]": rows["controller.k[0]"][i], "plant.a[1]": rows["plant.a[1]"][i]})
+           "controller.k[0]": rows["controller.k[0]"][i],
+           "plant.params.a2": rows["plant.params.a2"][i]})
     res = ds.simulate(sc)
     assert np.array_equal(ser["t"], res.t) and np.array_equal(ser["u"], res["u"])
     assert rows["e.rms"][i] == res.metrics()["RMS_e"]
@@ -294,8 +302,8 @@ range = { start = 0.0, stop = 2.0, num = 3 }
     printed = capsys.readouterr().out
     assert "scheme=S1" in printed and "e.max_abs (ok runs)" in printed
     names = sorted(p.name for p in (out / "summary").glob("*.png"))
-    assert names == ["e_max_abs_heatmap_controller_k_0_plant_a_1.png",
-                     "e_max_abs_vs_controller_k_0.png", "e_max_abs_vs_plant_a_1.png"]
+    assert names == ["e_max_abs_heatmap_controller_k_0_plant_params_a2.png",
+                     "e_max_abs_vs_controller_k_0.png", "e_max_abs_vs_plant_params_a2.png"]
 
 
 def test_monte_carlo_summary_and_cli_errors(tmp_path, capsys):
@@ -305,9 +313,10 @@ def test_monte_carlo_summary_and_cli_errors(tmp_path, capsys):
                        "--set", "simulation.t_final=0.5"]) == 0
     assert sweep_main(["--summary", str(out)]) == 0
     assert (out / "summary" / "IAE_hist.png").exists()
-    assert (out / "summary" / "IAE_vs_plant_a_0.png").exists()
+    assert (out / "summary" / "IAE_vs_plant_params_a1.png").exists()
     capsys.readouterr()
-    bad = _spec(tmp_path, DIVERGING.replace('"plant.a[0]"', '"plant.b[0]"'), "bad.toml")
+    bad = _spec(tmp_path, DIVERGING.replace('"plant.params.a1"', '"plant.params.b[0]"'),
+                "bad.toml")
     assert sweep_main([str(bad), "--out", str(tmp_path / "o2")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "bad.toml: field params[0].path" in err

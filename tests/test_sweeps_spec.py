@@ -28,7 +28,7 @@ path = "controller.scheme"
 values = ["S1", "S2"]
 
 [[params]]
-path = "plant.m"
+path = "plant.params.m"
 distribution = { kind = "uniform", low = 0.2, high = 0.4 }
 """
 
@@ -50,11 +50,16 @@ def _error(tmp_path: Path, text: str) -> str:
 
 BAD = [
     # (what, replace, by, words expected in the one-line message)
-    ("bad path", 'path = "plant.m"', 'path = "plant.mass"', ["params[0].path", "plant.mass"]),
-    ("bad path section", 'path = "plant.m"', 'path = "plantt.m"', ["params[0].path", "plantt"]),
+    ("bad path", 'path = "plant.params.m"', 'path = "plant.params.mass"',
+     ["params[0].path", "plant.params.mass"]),
+    ("bad plant path", 'path = "plant.params.m"', 'path = "plant.m"',
+     ["params[0].path", "plant.m"]),
+    ("bad path section", 'path = "plant.params.m"', 'path = "plantt.params.m"',
+     ["params[0].path", "plantt"]),
     ("bad grid path", 'path = "controller.scheme"', 'path = "controller.schema"',
      ["grid[0].path", "controller.schema"]),
-    ("bad index", 'path = "plant.m"', 'path = "plant.x0[5]"', ["params[0].path", "out of range"]),
+    ("bad index", 'path = "plant.params.m"', 'path = "plant.x0[5]"',
+     ["params[0].path", "out of range"]),
     ("bad kind", 'kind = "uniform"', 'kind = "gaussian"',
      ["params[0].distribution.kind", "'uniform'", "'normal'", "'loguniform'"]),
     ("bad low/high", "low = 0.2, high = 0.4", "low = 0.4, high = 0.2",
@@ -63,8 +68,11 @@ BAD = [
      ["params[0].distribution", "mean and std"]),
     ("loguniform not positive", 'kind = "uniform", low = 0.2', 'kind = "loguniform", low = -0.2',
      ["params[0].distribution", "0 < low < high"]),
-    ("draws outside the scenario's range", "low = 0.2", "low = -0.2",
-     ["params[0].distribution", "plant.m", "greater than 0"]),
+    # (plant parameters are plain numbers now: a field of the schema with a range)
+    ("draws outside the scenario's range",
+     'path = "plant.params.m"\ndistribution = { kind = "uniform", low = 0.2',
+     'path = "controller.Gamma"\ndistribution = { kind = "uniform", low = -0.2',
+     ["params[0].distribution", "controller.Gamma", "greater than 0"]),
     ("empty grid", 'values = ["S1", "S2"]', "values = []", ["grid[0].values", "empty grid"]),
     ("bad grid value", 'values = ["S1", "S2"]', 'values = ["S1", "S4"]',
      ["grid[0].values[1]", "'S4'"]),
@@ -81,7 +89,8 @@ BAD = [
      ["field base", "chen2016/nope"]),
     ("bad set path", '"simulation.t_final" = 0.5', '"simulation.t_fin" = 0.5',
      ["set.simulation.t_fin"]),
-    ("swept and set", '"simulation.t_final" = 0.5', '"plant.m" = 0.5', ["plant.m", "[set]"]),
+    ("swept and set", '"simulation.t_final" = 0.5', '"plant.params.m" = 0.5',
+     ["plant.params.m", "[set]"]),
     ("distribution in grid", 'values = ["S1", "S2"]', 'distribution = { kind = "uniform" }',
      ["grid[0]", "[[params]]"]),
     ("chunk size", "chunk_size = 3", "chunk_size = 0", ["chunk_size", "greater than or equal"]),
@@ -112,7 +121,7 @@ def test_base_relative_to_spec_file(tmp_path):
     (tmp_path / "sweeps").mkdir()
     text = GOOD.replace('base = "chen2016/smd-case1"', 'base = "../scen/mine.toml"')
     loaded = load_spec(_write(tmp_path / "sweeps", text))
-    assert loaded.base.plant.m == 0.3
+    assert loaded.base.plant.params["m"] == 0.3
     assert loaded.base.simulation.t_final == 0.5
 
 
@@ -123,7 +132,7 @@ def test_plan_is_deterministic_and_hash_tracks_the_spec(tmp_path):
     assert a.n_runs == 16 and a.n_chunks == 6
     assert list(a.chunk_runs(5)) == [15]
     # the same draws for every grid point (common random numbers), schemes outer
-    m = a.columns["plant.m"]
+    m = a.columns["plant.params.m"]
     assert m[:8] == m[8:]
     assert a.columns["controller.scheme"] == ["S1"] * 8 + ["S2"] * 8
     assert all(0.2 <= v <= 0.4 for v in m)
@@ -136,20 +145,20 @@ def test_lhs_is_stratified_and_normal_bounds_truncate(tmp_path):
     text = GOOD.replace('mode = "random"', 'mode = "lhs"').replace("n = 8", "n = 50")
     text += """
 [[params]]
-path = "plant.c"
+path = "plant.params.c"
 distribution = { kind = "normal", mean = 6.75, std = 3.0, bounds = [5.0, 8.0] }
 
 [[params]]
-path = "plant.k"
+path = "plant.params.k"
 distribution = { kind = "loguniform", low = 1.0, high = 10.0 }
 """
     plan = make_plan(load_spec(_write(tmp_path, text)))
-    m = np.array(plan.columns["plant.m"][:50])
+    m = np.array(plan.columns["plant.params.m"][:50])
     strata = np.floor((m - 0.2) / 0.2 * 50).astype(int)
     assert sorted(strata) == list(range(50))          # one draw per stratum
-    c = np.array(plan.columns["plant.c"])
+    c = np.array(plan.columns["plant.params.c"])
     assert c.min() >= 5.0 and c.max() <= 8.0
-    k = np.log10(plan.columns["plant.k"][:50])
+    k = np.log10(plan.columns["plant.params.k"][:50])
     assert sorted(np.floor(k * 50).astype(int)) == list(range(50))
 
 
@@ -174,7 +183,7 @@ def test_shipped_specs_load_and_use_the_scenarios_study_values():
     assert mc.n_runs == 10000
     base = ds.scenario("chen2016/smd-case1").plant
     for p in ("m", "c", "k"):
-        v = np.array(mc.columns[f"plant.{p}"])
-        nominal = getattr(base, p)
+        v = np.array(mc.columns[f"plant.params.{p}"])
+        nominal = base.params[p]
         assert math.isclose(v.min(), 0.7 * nominal, rel_tol=1e-3)
         assert math.isclose(v.max(), 1.3 * nominal, rel_tol=1e-3)
