@@ -55,8 +55,8 @@ from dynsurf.blocks.actuators import actuator_eval
 from dynsurf.blocks.controller_chen2016 import isdsc_law
 from dynsurf.blocks.plants import plant_deriv
 from dynsurf.blocks.references import reference_eval
-from dynsurf.engine.kernel import borrowed
-from dynsurf.engine.layout import IP_NW
+from dynsurf.core.helpers import borrowed
+from dynsurf.core.layout import IP_NW
 from dynsurf.engine.simulate import pack
 from dynsurf.loops import chen2016 as chen
 

@@ -16,9 +16,9 @@ import pytest
 
 import dynsurf as ds
 from conftest import canonical_linear_plant
+from dynsurf.core.layout import ACC_SIZE, DIVERGED, IP_NSIG
 from dynsurf.engine.batch import BatchResult, draw_overrides, with_overrides_many
 from dynsurf.engine.dispatch import run_kernel
-from dynsurf.engine.layout import ACC_SIZE, DIVERGED, IP_NSIG
 from dynsurf.engine.simulate import kernel_settings, pack
 
 
@@ -224,7 +224,7 @@ def test_the_step_loop_allocates_nothing():
         import dynsurf as ds
         from numba.core.runtime import rtsys
         from dynsurf.engine.dispatch import run_kernel
-        from dynsurf.engine.layout import ACC_SIZE, IP_NSIG
+        from dynsurf.core.layout import ACC_SIZE, IP_NSIG
         from dynsurf.engine.simulate import pack
         pk = pack(ds.scenario("chen2016/smd-case1"))
         def run(n, count=True):

@@ -11,8 +11,8 @@ from scipy.linalg import expm
 
 import dynsurf as ds
 from conftest import canonical_linear_plant, p1_dict
+from dynsurf.core.layout import DIVERGED, IP_NW
 from dynsurf.engine import dispatch
-from dynsurf.engine.layout import DIVERGED, IP_NW
 from dynsurf.engine.python_plant import PythonPlant
 from dynsurf.engine.simulate import pack
 

@@ -1,4 +1,4 @@
-"""The kernel's compile-time helpers (``engine/kernel.py``): ``view``, ``small_index`` and
+"""The compile-time helpers (``core/helpers.py``): ``view``, ``small_index`` and
 ``runtime_flag`` behave as their Python meaning says, compiled and interpreted; and the P1
 family compiles each of its functions once (no copies per literal flag)."""
 
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from numba import njit
 
-from dynsurf.engine.kernel import runtime_flag, small_index, view
+from dynsurf.core.helpers import runtime_flag, small_index, view
 
 
 @njit

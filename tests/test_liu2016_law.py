@@ -30,7 +30,7 @@ from dynsurf.blocks.controller_liu2016 import (
     xc_offsets,
     xc_size,
 )
-from dynsurf.engine.layout import OK, SINGULAR
+from dynsurf.core.layout import OK, SINGULAR
 
 RNG = np.random.default_rng(7)
 

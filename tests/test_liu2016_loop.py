@@ -10,7 +10,7 @@ from scipy.optimize import brentq
 import dynsurf as ds
 from dynsurf.blocks.hysteresis import RK4_REAL_STABILITY_LIMIT, backlash_step
 from dynsurf.blocks.performance import performance_function
-from dynsurf.engine.layout import BOUND_VIOLATION, INVALID_STEP, SINGULAR
+from dynsurf.core.layout import BOUND_VIOLATION, INVALID_STEP, SINGULAR
 from dynsurf.engine.simulate import pack
 
 HYST = {"type": "backlash_hysteresis", "c": 3.1635, "xi": 5.0, "B": 0.345}

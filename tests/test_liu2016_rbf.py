@@ -23,7 +23,7 @@ from dynsurf.blocks.rbf import (
     rbf_denominator,
     tensor_grid,
 )
-from dynsurf.engine.layout import IP_NW
+from dynsurf.core.layout import IP_NW
 from dynsurf.engine.simulate import pack
 from dynsurf.loops import liu2016 as fam
 

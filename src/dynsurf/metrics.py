@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from dynsurf.engine.layout import (
+from dynsurf.core.layout import (
     ACC_ABS,
     ACC_INT,
     ACC_MAX,

@@ -35,7 +35,7 @@ from dynsurf.blocks.hysteresis import (
     backlash_ode_step,
     backlash_step,
 )
-from dynsurf.engine.layout import INVALID_STEP, OK
+from dynsurf.core.layout import INVALID_STEP, OK
 
 # P2 simulation values (spec §3.6)
 C, XI, B = 3.1635, 5.0, 0.345

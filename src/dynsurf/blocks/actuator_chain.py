@@ -27,7 +27,7 @@ limit and the lag.  At any evaluation time ``t`` of the next step (RK4 stages in
 * backlash, closed form (or ``jump``): ``backlash_step(y_k, x_k, x)``, exact for an input
   moving monotonically over the step (P2 eq. 3, spec §3.9);
 * backlash, ode: ``y_k`` if ``h <= 0`` else ``backlash_ode_step(y_k, x_k, x, h)``, one RK4 step of
-  P2 eq. 2 with ``ẋ = (x − x_k)/h``; refused with :data:`~dynsurf.engine.layout.INVALID_STEP`
+  P2 eq. 2 with ``ẋ = (x − x_k)/h``; refused with :data:`~dynsurf.core.layout.INVALID_STEP`
   (value ``ξ|x − x_k|``) when ``ξ|x − x_k|`` is not below the block's ``ode_limit``;
 * rate limit: ``y_k + min(max(x − y_k, −rate·h), rate·h)`` (``y_k`` at ``h <= 0``);
 * lag ``T ẏ + y = x``, solved exactly with ``x`` held over ``[t_k, t]``:
@@ -53,7 +53,7 @@ Packed layout
 * memory: ``mem[mo : mo + mem_size]``; the candidate array ``cand`` uses the same relative
   layout at its own base ``co``.
 
-The compiled functions use :data:`~dynsurf.blocks.hot.njit_norc`: they allocate nothing and
+The compiled functions use :data:`~dynsurf.core.hot.njit_norc`: they allocate nothing and
 only index the arrays passed in.
 """
 
@@ -65,7 +65,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from dynsurf.blocks.actuators import smooth_saturation
-from dynsurf.blocks.hot import njit_norc
 from dynsurf.blocks.hysteresis import (
     RK4_REAL_STABILITY_LIMIT,
     backlash_ode_step,
@@ -74,7 +73,8 @@ from dynsurf.blocks.hysteresis import (
     backlash_step,
     validate_hysteresis,
 )
-from dynsurf.engine.layout import INVALID_STEP, OK
+from dynsurf.core.hot import njit_norc
+from dynsurf.core.layout import INVALID_STEP, OK
 
 __all__ = [
     "BACKLASH",

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from dynsurf.blocks.hot import njit_norc
+from dynsurf.core.hot import njit_norc
 
 NONE = 0
 SATURATION = 1

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from dynsurf.blocks.hot import njit_norc
+from dynsurf.core.hot import njit_norc
 
 
 # Hot path of the closed loops: inlined by LLVM (forceinline) and compiled without reference

@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from dynsurf.blocks.approximators import linear_output, sigmoid_basis
-from dynsurf.blocks.hot import njit_norc
+from dynsurf.core.hot import njit_norc
 
 # parameter block offsets
 CP_LAMBDA = 0

@@ -43,8 +43,8 @@ from __future__ import annotations
 import numpy as np
 
 from dynsurf.blocks.approximators import linear_output
-from dynsurf.blocks.hot import njit_norc
-from dynsurf.engine.layout import OK, SINGULAR
+from dynsurf.core.hot import njit_norc
+from dynsurf.core.layout import OK, SINGULAR
 
 PRINTED = 0
 CORRECTED = 1

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 
-from dynsurf.blocks.hot import njit_norc
+from dynsurf.core.hot import njit_norc
 
 __all__ = [
     "RK4_REAL_STABILITY_LIMIT",

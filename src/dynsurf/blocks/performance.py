@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 
-from dynsurf.blocks.hot import njit_norc
+from dynsurf.core.hot import njit_norc
 
 __all__ = [
     "PPC_ABOVE",

@@ -17,7 +17,7 @@ written.
 
 from __future__ import annotations
 
-from dynsurf.blocks.hot import njit_norc
+from dynsurf.core.hot import njit_norc
 
 
 @njit_norc

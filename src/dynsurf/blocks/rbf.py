@@ -26,7 +26,7 @@ from collections.abc import Sequence
 import numpy as np
 from numba import njit
 
-from dynsurf.blocks.hot import njit_norc
+from dynsurf.core.hot import njit_norc
 
 __all__ = [
     "LAYOUTS",

@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dynsurf.blocks.hot import njit_norc
 from dynsurf.core.fnptr import REF, call_plant
+from dynsurf.core.hot import njit_norc
 
 SINUSOIDS = 0
 STEP = 1

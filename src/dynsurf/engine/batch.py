@@ -40,9 +40,9 @@ import numba
 import numpy as np
 from pydantic import ValidationError
 
+from dynsurf.core.layout import IP_FAMILY, IP_NSIG
+from dynsurf.core.packing import Packed
 from dynsurf.engine import dispatch
-from dynsurf.engine.layout import IP_FAMILY, IP_NSIG
-from dynsurf.engine.packing import Packed
 from dynsurf.engine.simulate import (
     KernelSettings,
     kernel_settings,

@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from dynsurf.core.layout import FAMILY_CHEN2016, FAMILY_LIU2016, IP_FAMILY
 from dynsurf.engine.kernel import make_kernel
-from dynsurf.engine.layout import FAMILY_CHEN2016, FAMILY_LIU2016, IP_FAMILY
 
 #: family code → (tag, module with init, rhs, control, step_end, signals)
 FAMILIES: dict[int, tuple[str, str]] = {

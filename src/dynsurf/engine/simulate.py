@@ -10,9 +10,9 @@ from typing import Any, Literal
 
 import numpy as np
 
+from dynsurf.core.layout import ACC_SIZE, DIVERGED, IP_NSIG, IP_NW, OK
+from dynsurf.core.packing import Packed
 from dynsurf.engine import dispatch
-from dynsurf.engine.layout import ACC_SIZE, DIVERGED, IP_NSIG, IP_NW, OK
-from dynsurf.engine.packing import Packed
 from dynsurf.results.result import Result, Status
 from dynsurf.scenarios.loader import scenario_dict
 from dynsurf.scenarios.schema import Scenario

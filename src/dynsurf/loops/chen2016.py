@@ -22,11 +22,11 @@ import numpy as np
 
 from dynsurf.blocks.actuator_chain import chain_commit, chain_eval
 from dynsurf.blocks.controller_chen2016 import isdsc_law
-from dynsurf.blocks.hot import njit_norc
 from dynsurf.blocks.references import reference_at
 from dynsurf.core.fnptr import CANON, DERIV, call_plant
-from dynsurf.engine.kernel import runtime_flag, small_index, view
-from dynsurf.engine.layout import IP_HEADER, IP_NM, IP_PLANT_FN, OK
+from dynsurf.core.helpers import runtime_flag, small_index, view
+from dynsurf.core.hot import njit_norc
+from dynsurf.core.layout import IP_HEADER, IP_NM, IP_PLANT_FN, OK
 
 # family ip offsets (the plant function's address is the engine header's IP_PLANT_FN)
 I_N = IP_HEADER + 0
@@ -61,7 +61,7 @@ CACHE_SIZE = 5  # plus nx
 # reference counting (_nrt=False: they allocate nothing and return no array), because numba
 # would otherwise count references for every array argument and view at every call.  Each
 # reads its layout from ``ip`` once (_layout), as small_index values, and builds the views it
-# passes to the blocks with kernel.view: no negative-index wraparound, no slice clamping.
+# passes to the blocks with core.helpers.view: no negative-index wraparound, no slice clamping.
 
 
 #: step memory: held control, time of the last accepted step, then the chain's memory
@@ -84,7 +84,7 @@ def _layout(ip: np.ndarray) -> tuple[int, int, int, int, int, int]:
 
     Order, plant-state size, number of weights, controller-state size (``nx = nxp + nxc``),
     and the offsets of the scratch block (controller-state derivatives) and of the caches in
-    the work array.  The values are :func:`~dynsurf.engine.kernel.small_index`, so that the
+    the work array.  The values are :func:`~dynsurf.core.helpers.small_index`, so that the
     accesses derived from them need no negative-index wraparound.
     """
     n = small_index(ip[I_N])

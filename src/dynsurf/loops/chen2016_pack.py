@@ -10,7 +10,7 @@ import numpy as np
 from dynsurf.blocks import references
 from dynsurf.blocks.actuator_chain import ChainLayout, chain_layout
 from dynsurf.blocks.controller_chen2016 import SIGNAL_CODES, aux_size, cp_size, xc_size
-from dynsurf.engine.layout import (
+from dynsurf.core.layout import (
     FAMILY_CHEN2016,
     IP_CTRL_HI,
     IP_CTRL_LO,
@@ -22,7 +22,7 @@ from dynsurf.engine.layout import (
     IP_NX,
     IP_PLANT_FN,
 )
-from dynsurf.engine.packing import Packed, ParamBuilder
+from dynsurf.core.packing import Packed, ParamBuilder
 from dynsurf.loops import chen2016 as fam
 from dynsurf.plants.analysis import compiled_plant, compiled_reference
 from dynsurf.scenarios import schema as S

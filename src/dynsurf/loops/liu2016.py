@@ -41,7 +41,7 @@ Speed
 -----
 Arrays are indexed at offsets instead of sliced wherever the called function allows it, and
 the family's functions are compiled without reference counting
-(:data:`dynsurf.blocks.hot.njit_norc`): in compiled code every array argument or view
+(:data:`dynsurf.core.hot.njit_norc`): in compiled code every array argument or view
 costs two atomic reference-count operations, which were half the run time.
 :func:`step_end` evaluates the full derivative at the accepted point, which is exactly the
 first RK4 stage of the next step and the point :func:`signals` records: both reuse it when
@@ -76,7 +76,6 @@ from dynsurf.blocks.controller_liu2016 import (
     liu_law,
     liu_law_input,
 )
-from dynsurf.blocks.hot import njit_norc
 from dynsurf.blocks.performance import (
     PPC_ABOVE,
     PPC_INSIDE,
@@ -90,8 +89,9 @@ from dynsurf.blocks.plants_mimo import strict_feedback_rate
 from dynsurf.blocks.rbf import rbf_basis_at, rbf_basis_lattice_at, rbf_denominator
 from dynsurf.blocks.references import reference_at
 from dynsurf.core.fnptr import SF_D, SF_F, SF_G, call_plant
-from dynsurf.engine.kernel import runtime_flag
-from dynsurf.engine.layout import (
+from dynsurf.core.helpers import runtime_flag
+from dynsurf.core.hot import njit_norc
+from dynsurf.core.layout import (
     BOUND_VIOLATION,
     DIVERGED,
     INVALID_STEP,

@@ -20,7 +20,7 @@ from dynsurf.blocks.controller_liu2016 import (
 from dynsurf.blocks.hysteresis import RK4_REAL_STABILITY_LIMIT
 from dynsurf.blocks.performance import ppc_bounds
 from dynsurf.blocks.rbf import lattice_block
-from dynsurf.engine.layout import (
+from dynsurf.core.layout import (
     BOUND_VIOLATION,
     FAMILY_LIU2016,
     INVALID_STEP,
@@ -35,7 +35,7 @@ from dynsurf.engine.layout import (
     IP_PLANT_FN,
     SINGULAR,
 )
-from dynsurf.engine.packing import Packed, ParamBuilder
+from dynsurf.core.packing import Packed, ParamBuilder
 from dynsurf.loops import liu2016 as fam
 from dynsurf.loops.chen2016_pack import reference_of
 from dynsurf.plants.analysis import compiled_plant

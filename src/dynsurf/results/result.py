@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dynsurf import metrics as M
-from dynsurf.engine.layout import ACC_SIZE, OK, STATUS_NAMES
+from dynsurf.core.layout import ACC_SIZE, OK, STATUS_NAMES
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd

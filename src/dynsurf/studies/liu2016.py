@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from dynsurf import metrics as M
-from dynsurf.engine.layout import ACC_MAX, BOUND_VIOLATION
+from dynsurf.core.layout import ACC_MAX, BOUND_VIOLATION
 from dynsurf.engine.simulate import simulate
 from dynsurf.results.result import Result
 from dynsurf.scenarios.loader import load

@@ -267,7 +267,7 @@ class SweepSpec(_Strict):
 def metric_names() -> list[str]:
     """Names of the per-run metrics a sweep can keep (the keys of ``Result.metrics()``)."""
     from dynsurf import metrics as M
-    from dynsurf.engine.layout import ACC_SIZE
+    from dynsurf.core.layout import ACC_SIZE
 
     z = np.zeros(ACC_SIZE)
     return list(M.tracking_metrics(z, z, 1.0))
