@@ -73,9 +73,7 @@ def test_run_set_accepts_lists_and_indices(capsys):
 
 @pytest.mark.parametrize("sets, field", [
     (["actuator.v_max=-1"], "actuator.v_max"),
-    pytest.param(["actuator.v_max=abc"], "actuator.v_max", marks=pytest.mark.xfail(
-        strict=True, reason="library bug: scenarios/loader.py _loc keeps pydantic's union "
-        "labels: 'field actuator.tagged-union[SaturationAct,...].v_max.float'")),
+    (["actuator.v_max=abc"], "actuator.v_max"),
     (["controller.scheme=S9"], "controller.scheme"),
     (["nosuch.field=1"], "nosuch"),
     (["controller.k[7]=1"], "controller.k[7]"),

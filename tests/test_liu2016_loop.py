@@ -281,7 +281,7 @@ def test_sampled_timing_runs():
     ({"controller.subsystems.1.gamma": [1.0, 2.0, 3.0]}, "gamma"),
     ({"references": N3["references"][:1]}, "references"),
     # no backlash block to default c̄ from: c_bar must be given
-    ({"actuator": {"type": "saturation", "v_max": 1.0}}, "subsystems[0].c_bar is required"),
+    ({"actuator": {"type": "saturation", "v_max": 1.0}}, "subsystems[0].c_bar: is required"),
     ({"actuator": {**HYST, "B": 4.0}}, "actuator.B"),
     ({"actuator": {**HYST, "c": [3.0, 3.0, 3.0]}}, "actuator.c"),
     ({"controller.step1_nn": True}, "step-1 network"),

@@ -57,13 +57,9 @@ CASES = [
     ("dt = 1e-3", "dt = -1e-3", "simulation.dt", "greater than 0"),
     ("dt = 1e-3", "dt = 0.0", "simulation.dt", "greater than 0"),
     ("v_max = 14.0", "v_max = -2.0", "actuator.v_max", "must be > 0"),
-    pytest.param("v_max = 14.0", 'v_max = "abc"', "field actuator.v_max:", "number",
-                 marks=pytest.mark.xfail(
-                     strict=True, reason="library bug: scenarios/loader.py _loc keeps "
-                     "pydantic's union labels ('field actuator.tagged-union[SaturationAct,"
-                     "...].v_max.float')")),
+    ("v_max = 14.0", 'v_max = "abc"', "field actuator.v_max:", "number"),
     ("tau = [0.01]", "tau = [0.0]", "controller.tau[0]", "greater than 0"),
-    ("tau = [0.01]", "tau = [0.01, 0.01]", "tau must hold", "1 values"),
+    ("tau = [0.01]", "tau = [0.01, 0.01]", "field controller.tau: must hold", "1 values"),
     ("k = [10.0, 8.0]", "k = [10.0, 8.0, 3.0]", "controller", "order 2"),
     ("m = 1.0", "m = nan", "plant.params.m", "finite"),
     ("m = 1.0", 'm = "heavy"', "plant.params.m", "number"),
@@ -140,11 +136,9 @@ def test_provenance_is_kept():
     assert again.provenance == sc.provenance and again.actuator.v_max == 10.0
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "library: plant parameters are unconstrained floats and the class check is symbolic, so "
-    "m = 0 (input gain 1/m) validates and the run fails only at t = dt with NaN; the former "
-    "spring_mass_damper kind refused m <= 0 on validation"))
-def test_a_parameter_that_makes_the_input_gain_singular_is_refused():
+@pytest.mark.parametrize("m, what", [(0.0, "not finite"), (-1.0, "negative")])
+def test_a_parameter_that_makes_the_input_gain_singular_is_refused(m, what):
+    # the input gain 1/m is evaluated with the values (P1 assumes b > 0, spec §1.2)
     sc = ds.scenario("chen2016/smd-case1")
-    with pytest.raises(ds.ScenarioError, match="plant.params.m"):
-        sc.with_(**{"plant.params.m": 0.0})
+    with pytest.raises(ds.ScenarioError, match=rf"field plant\.params\.m: .*1/m is {what}"):
+        sc.with_(**{"plant.params.m": m})

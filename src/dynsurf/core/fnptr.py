@@ -31,6 +31,7 @@ SF_F = 2  # out[0:nx] = f_{j,i}(t, x, u) of P2's strict-feedback form (eq. 1)
 SF_G = 3  # out[0:nx] = g_{j,i}(t, x); u unused
 SF_D = 4  # out[0:nx] = d_{j,i}(t, x); u unused
 REF = 5  # out[0:3] = (y_d, ẏ_d, ÿ_d)(t) of a reference expression; x, u unused
+GAIN = 6  # out[0] = ∂ż_n/∂v, P1's input gain b (spec §1.2), for the checks at validation
 
 #: numba signature of a plant function (see the module docstring).
 PLANT_SIGNATURE = types.void(types.int64, types.float64, types.CPointer(types.float64),

@@ -23,11 +23,11 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from dynsurf.core.fnptr import CANON, DERIV, REF, SF_D, SF_F, SF_G
+from dynsurf.core.fnptr import CANON, DERIV, GAIN, REF, SF_D, SF_F, SF_G
 from dynsurf.plants.codegen import CODEGEN_VERSION, PlantProgram, cache_dir
 
 #: Bump when the analysis changes what it derives (old stored results are then ignored).
-ANALYSIS_VERSION = 1
+ANALYSIS_VERSION = 2
 
 _LOCK = threading.Lock()
 _MEMO: dict[str, dict[str, Any]] = {}
@@ -125,8 +125,11 @@ def _analyse_p1(plant: Any) -> dict[str, Any]:
         z_code = [e.code(ren) for e in plant.parsed().z]
     else:
         z_code = [sympy_code(e, ren) for e in form.z]
+    gain_params = sorted(str(s_) for s_ in form.input_gain.free_symbols
+                         if str(s_) in plant.params)
     return {"z": z_code, "order": form.order, "z_derived": [str(e) for e in form.z],
-            "input_gain": str(form.input_gain)}
+            "input_gain": str(form.input_gain), "gain": sympy_code(form.input_gain, ren),
+            "gain_params": gain_params}
 
 
 def _analyse_p2(plant: Any) -> dict[str, Any]:
@@ -192,8 +195,39 @@ def compiled_plant(plant: Any, family: str) -> Any:
 def p1_program(plant: Any) -> PlantProgram:
     """The DERIV and CANON sections of a SISO plant for P1's family."""
     res = analyse(plant, "chen2016")
-    return PlantProgram(((DERIV, tuple(full_dynamics_code(plant))), (CANON, tuple(res["z"]))),
+    return PlantProgram(((DERIV, tuple(full_dynamics_code(plant))), (CANON, tuple(res["z"])),
+                         (GAIN, (res["gain"],))),
                         label=plant.description or "expr plant (chen2016)")
+
+
+def check_input_gain(plant: Any) -> None:
+    """Refuse parameter values that make P1's input gain ``b = ∂ż_n/∂v`` vanish at ``x0``.
+
+    P1 assumes ``0 < b_1 < b`` (spec §1.2); the symbolic class check cannot see parameter
+    values, so the compiled gain is evaluated at ``t = 0``, ``x = x0`` with the plant's
+    values (a few microseconds once the plant is compiled).
+
+    Raises
+    ------
+    ValueError
+        One line naming the parameters the gain depends on.
+    """
+    import math
+
+    res = analyse(plant, "chen2016")
+    fn = compiled_plant(plant, "chen2016")
+    b = float(fn.evaluate(GAIN, 0.0, plant.x0, [0.0], list(plant.params.values()), 1)[0])
+    if math.isfinite(b) and b > 0:
+        return
+    names = res.get("gain_params", [])
+    field = (f"plant.params.{names[0]}" if len(names) == 1
+             else f"plant.params ({', '.join(names)})" if names else "plant")
+    vals = ", ".join(f"{n} = {plant.params[n]!r}" for n in names)
+    what = "not finite" if not math.isfinite(b) else ("zero" if b == 0 else "negative")
+    raise ValueError(f"{field}: P1's input gain ∂ż{res['order']}/∂{plant.inputs[0]} = "
+                     f"{res['input_gain']} is {what} ({b!r}) at x0"
+                     f"{' with ' + vals if vals else ''}; the scheme assumes it positive "
+                     "(spec §1.2)")
 
 
 def p2_program(plant: Any) -> PlantProgram:

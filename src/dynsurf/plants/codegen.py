@@ -101,6 +101,20 @@ class CompiledPlant:
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
         return compile_program, (self.program,)
 
+    def evaluate(self, what: int, t: float, x: Any, u: Any, p: Any, n_out: int) -> Any:
+        """Call the compiled function from Python (checks, tests); returns ``out``."""
+        import ctypes
+
+        import numpy as np
+
+        arrs = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in (x, u, p)]
+        arrs = [a if a.size else np.zeros(1) for a in arrs]
+        out = np.zeros(max(int(n_out), 1))
+        ptr = ctypes.POINTER(ctypes.c_double)
+        self._module.plant.ctypes(int(what), float(t), *(a.ctypes.data_as(ptr) for a in arrs),
+                                  out.ctypes.data_as(ptr))
+        return out[:n_out]
+
     def __repr__(self) -> str:
         return f"CompiledPlant({self.program.label!r}, key={self.program.key()})"
 

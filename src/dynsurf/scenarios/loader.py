@@ -57,8 +57,9 @@ def _loc(loc: tuple[Any, ...]) -> str:
             out += f"[{part}]"
         elif part in {"expr", "sinusoids", "step", "piecewise_linear", "chen2016_trapezoid",
                       "saturation", "smooth_saturation", "none", "backlash_hysteresis",
-                      "dead_zone", "rate_limit", "lag", "chen2016", "liu2016", "python"
-                      } or str(part).startswith("function-"):
+                      "dead_zone", "rate_limit", "lag", "chen2016", "liu2016", "python",
+                      "block", "chain", "float", "int", "str", "bool"} or str(part).startswith(
+                          ("function-", "list[", "dict[", "tagged-union[", "constrained-")):
             continue  # discriminator tags pydantic adds to the location
         else:
             out += f".{part}" if out else str(part)
@@ -78,8 +79,10 @@ def format_validation_error(err: ValidationError, src: str) -> str:
         msg = e["msg"].removeprefix("Value error, ")
         if "input" in e and kind not in ("model_type",) and not isinstance(e["input"], dict):
             msg += f" (got {e['input']!r})"
-    lead = re.match(r"([A-Za-z_][\w.\[\]]*): (.*)$", msg)
-    if field == "(top level)" and lead:  # a model-level check that names its own field
+    # a model-level check names its own field: "plant.z[1]: …", "actuator.v_max must be …"
+    lead = (re.match(r"([A-Za-z_]\w*(?:\.\w+|\[\d+\])*(?: \([^)]*\))?): (.*)$", msg)
+            or re.match(r"([A-Za-z_]\w*(?:\.\w+|\[\d+\])+) (.*)$", msg))
+    if lead and (field == "(top level)" or lead.group(1).startswith(field)):
         field, msg = lead.group(1), lead.group(2)
     more = len(err.errors()) - 1
     tail = f" [+{more} more]" if more > 0 else ""

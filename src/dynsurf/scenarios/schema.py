@@ -14,7 +14,15 @@ import math
 from dataclasses import dataclass
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    field_validator,
+    model_validator,
+)
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -586,10 +594,20 @@ class Meta(_Strict):
 
 
 def _class_check(plant: ExprPlant, family: str) -> None:
-    """Run the family's symbolic class check (memoised; raises a one-line ValueError)."""
-    from dynsurf.plants.analysis import analyse
+    """Run the family's symbolic class check (memoised; raises a one-line ValueError).
+
+    For P1 the input gain is also evaluated with the parameter values (it must be > 0).
+    """
+    from dynsurf.plants.analysis import analyse, check_input_gain
 
     analyse(plant, family)
+    if family == "chen2016":
+        check_input_gain(plant)
+
+
+def _one_or_chain(v: Any) -> str:
+    """Discriminator of ``actuator``: a table is one block, an array of tables a chain."""
+    return "chain" if isinstance(v, list) else "block"
 
 
 class Scenario(_Strict):
@@ -598,8 +616,11 @@ class Scenario(_Strict):
     scenario: Meta
     simulation: Simulation
     plant: PlantSpec
-    actuator: ActuatorSpec | Annotated[list[ActuatorSpec], Field(max_length=8)] = Field(
-        description="one block, or the ordered chain from the controller's u to the plant")
+    actuator: Annotated[
+        Annotated[ActuatorSpec, Tag("block")]
+        | Annotated[list[ActuatorSpec], Field(max_length=8), Tag("chain")],
+        Discriminator(_one_or_chain),
+    ] = Field(description="one block, or the ordered chain from the controller's u to the plant")
     reference: ReferenceSpec | None = None
     references: list[ReferenceSpec] | None = Field(None, description="one per MIMO subsystem")
     controller: ControllerSpec
