@@ -221,8 +221,9 @@ def _simulate_adaptive(sc: Scenario, packed: Packed) -> Result:
     from scipy.integrate import solve_ivp
 
     if packed.has_memory:
-        raise ValueError("solver='adaptive' cannot honour this loop's step memory "
-                         "(hysteresis); use solver='rk4'")
+        raise ValueError("solver='adaptive' cannot honour this loop's step memory (an "
+                         "actuator block with memory: backlash_hysteresis, rate_limit or "
+                         "lag); use solver='rk4'")
     s = sc.simulation
     if s.timing != "continuous":
         raise ValueError("solver='adaptive' supports timing='continuous' only")

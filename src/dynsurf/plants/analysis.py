@@ -172,7 +172,7 @@ _COMPILED: dict[tuple[Any, ...], Any] = {}
 def _fast_key(plant: Any, family: str) -> tuple[Any, ...]:
     sf = plant.strict_feedback
     return (family, tuple(plant.states), tuple(plant.inputs), tuple(plant.outputs),
-            tuple(plant.params), tuple(plant.f or ()), tuple(plant.z or ()), plant.description,
+            tuple(plant.params), tuple(plant.f or ()), tuple(plant.z or ()),
             None if sf is None else (tuple(sf.f), tuple(sf.g), tuple(sf.d or ())))
 
 
@@ -197,7 +197,7 @@ def p1_program(plant: Any) -> PlantProgram:
     res = analyse(plant, "chen2016")
     return PlantProgram(((DERIV, tuple(full_dynamics_code(plant))), (CANON, tuple(res["z"])),
                          (GAIN, (res["gain"],))),
-                        label=plant.description or "expr plant (chen2016)")
+                        label="expr plant (chen2016)")
 
 
 def check_input_gain(plant: Any) -> None:
@@ -239,7 +239,7 @@ def p2_program(plant: Any) -> PlantProgram:
                          (SF_G, tuple(e.code(ren) for e in pp.sf_g)),
                          (SF_D, tuple(e.code(ren) for e in pp.sf_d)),
                          (DERIV, tuple(full_dynamics_code(plant)))),
-                        label=plant.description or "expr plant (liu2016)")
+                        label="expr plant (liu2016)")
 
 
 def _reference_derivatives(ref: Any) -> dict[str, Any]:
