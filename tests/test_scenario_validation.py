@@ -124,8 +124,14 @@ def test_overrides_are_validated_and_named():
         sc.with_(**{"controller.kk": 1.0})
     with pytest.raises(ds.ScenarioError, match="controller.delta"):
         sc.with_(**{"controller.delta": -1.0})
-    with pytest.raises(ds.ScenarioError, match="index out of range"):
+    with pytest.raises(ds.ScenarioError, match="index 5 out of range"):
         sc.with_(**{"controller.k[5]": 1.0})
+    with pytest.raises(ds.ScenarioError, match=r"field controller.tau\[0\]\[1\]: .*not a list"):
+        sc.with_(**{"controller.tau[0][1]": 1.0})  # was a TypeError traceback
+    for bad in (True, "10"):  # no bool or str where a number belongs
+        with pytest.raises(ds.ScenarioError, match="controller.delta: Input should be a "
+                           "valid number"):
+            sc.with_(**{"controller.delta": bad})
 
 
 def test_provenance_is_kept():
@@ -133,7 +139,35 @@ def test_provenance_is_kept():
     assert sc.provenance["plant.params.m"]["tag"] in ("inferred", "unknown")
     assert sc.provenance["plant.params.m"]["note"]
     again = sc.with_(**{"actuator.v_max": 10.0})
-    assert again.provenance == sc.provenance and again.actuator.v_max == 10.0
+    assert again.actuator.v_max == 10.0
+    # an untagged override records what it replaced; untouched entries stay
+    assert again.provenance["actuator.v_max"] == {"tag": "override", "note": "was 14.0"}
+    assert {k: v for k, v in again.provenance.items() if k != "actuator.v_max"} == \
+        sc.provenance
+    # an overridden tagged value drops its old note; a tagged override keeps its own
+    m = sc.with_(**{"plant.params.m": 0.4}).provenance["plant.params.m"]
+    assert m["tag"] == "override" and m["note"].startswith("was 0.3 (inferred: ")
+    t = sc.with_(**{"plant.params.m": {"value": 0.5, "tag": "unknown", "note": "guess"}})
+    assert t.plant.params["m"] == 0.5
+    assert t.provenance["plant.params.m"] == {"tag": "unknown", "note": "guess"}
+    # batches apply the same rule
+    from dynsurf.engine.batch import with_overrides_many
+    assert with_overrides_many(sc, [{"plant.params.m": 0.4}])[0].provenance == \
+        sc.with_(**{"plant.params.m": 0.4}).provenance
+    # and the run records it
+    res = ds.simulate(again.with_(**{"simulation.t_final": 0.1, "simulation.dt": 1e-3}),
+                      record=False)
+    assert res.settings["provenance"]["actuator.v_max"]["tag"] == "override"
+
+
+def test_horizon_must_be_a_whole_number_of_steps():
+    sc = ds.scenario("chen2016/smd-case1")
+    with pytest.raises(ds.ScenarioError, match=r"field simulation: t_final must be a whole "
+                       r"number of steps dt \(t_final/dt = 12\.5\); the nearest dt that fits is "
+                       r"0\.41666"):
+        sc.with_(**{"simulation.dt": 0.4})
+    ok = sc.with_(**{"simulation.dt": 0.25})
+    assert ok.simulation.n_steps * ok.simulation.dt == ok.simulation.t_final
 
 
 @pytest.mark.parametrize("m, what", [(0.0, "not finite"), (-1.0, "negative")])

@@ -56,6 +56,8 @@ from dynsurf.results.result import Result, Status
 from dynsurf.scenarios.loader import (
     ScenarioError,
     format_validation_error,
+    get_path,
+    provenance_after,
     scenario_dict,
     set_path,
     with_overrides,
@@ -228,14 +230,20 @@ class _OverrideBuilder:
             top = re.split(r"[.\[]", path, maxsplit=1)[0]
             if top in d and d[top] is self.data.get(top):
                 d[top] = _copy_plain(d[top])
+        replaced = {}
         for path, value in ov.items():
-            set_path(d, path, value)
+            try:
+                replaced[path] = get_path(d, path, src)
+            except ScenarioError:
+                replaced[path] = None
+            set_path(d, path, value, src)
         d["provenance"] = {}
         try:
             sc = Scenario.model_validate(d)
         except ValidationError as err:
             raise ScenarioError(format_validation_error(err, src)) from None
-        return sc.model_copy(update={"provenance": self.base.provenance})
+        return sc.model_copy(update={"provenance": provenance_after(
+            self.base.provenance, replaced, {})})
 
 
 def with_overrides_many(base: Scenario, overrides: Sequence[dict[str, Any]]) -> list[Scenario]:
@@ -416,28 +424,6 @@ def _pipeline(n: int, prepare: Callable[[int], Any], finish: Callable[..., None]
 
 
 # ----------------------------------------------------------------------------- Monte Carlo
-_PATH = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
-
-
-def get_path(data: dict[str, Any], path: str) -> Any:
-    """The value at a dotted path such as ``controller.k[1]`` in a scenario mapping."""
-    node: Any = data
-    for part in path.split("."):
-        mt = _PATH.match(part)
-        if not mt or not isinstance(node, dict):
-            raise ValueError(f"draws: {path!r} is not a parameter path (e.g. 'plant.params.m', "
-                             "'controller.k[0]')")
-        key = mt.group(1)
-        if key not in node and key == "lambda_":
-            key = "lambda"
-        if key not in node:
-            raise ValueError(f"draws: {path!r} has no field {key!r}")
-        node = node[key]
-        for i in (int(s) for s in re.findall(r"\d+", mt.group(2))):
-            if not isinstance(node, list) or i >= len(node):
-                raise ValueError(f"draws: {path!r}: index {i} out of range")
-            node = node[i]
-    return node
 
 
 Draws = dict[str, tuple[str, float, float]] | Callable[[np.random.Generator, int],
@@ -469,7 +455,7 @@ def draw_overrides(base: Scenario, draws: Draws, n: int, seed: int | None) -> li
         if dist in ("normal", "rel_normal") and not b >= 0:
             raise ValueError(f"draws[{path!r}]: {dist} needs a standard deviation b >= 0 "
                              f"(got {b})")
-        nominal = get_path(data, path) if dist.startswith("rel_") else 0.0
+        nominal = get_path(data, path, "draws") if dist.startswith("rel_") else 0.0
         if dist.startswith("rel_") and not isinstance(nominal, int | float):
             raise ValueError(f"draws[{path!r}]: {dist} needs a numeric nominal value "
                              f"(got {nominal!r})")

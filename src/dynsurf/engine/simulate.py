@@ -71,6 +71,8 @@ def _settings(sc: Scenario, packed: Packed, wall: float, engine: str) -> dict[st
     if s.solver == "adaptive":
         out.update(method=s.method, rtol=s.rtol, atol=s.atol)
     out.update({k: v for k, v in packed.extra.items() if not callable(v)})
+    # where every tagged or overridden value came from (files' {value, tag, note}; overrides)
+    out["provenance"] = {k: dict(v) for k, v in sc.provenance.items()}
     return out
 
 

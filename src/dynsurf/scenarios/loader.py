@@ -130,40 +130,62 @@ def load(name_or_path: str | Path) -> Scenario:
 _PART = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)$")
 
 
-def set_path(data: dict[str, Any], path: str, value: Any) -> None:
-    """Set ``value`` at a dotted path such as ``controller.k[1]`` in a raw mapping."""
+def _walk(data: dict[str, Any], path: str, src: str, create_last: bool) -> tuple[Any, Any]:
+    """``(container, key or index)`` of the last element of a dotted path in a raw mapping."""
     node: Any = data
     parts = path.split(".")
+    if not path or any(not p for p in parts):
+        raise ScenarioError(f"{src}: field {path!r}: empty path element")
     for depth, part in enumerate(parts):
         mt = _PART.match(part)
         if not mt:
-            raise ScenarioError(f"--set {path}: malformed path element {part!r}")
+            raise ScenarioError(f"{src}: field {path}: malformed path element {part!r} (a name "
+                                "with optional [index] suffixes, e.g. controller.k[1])")
         key, idx = mt.group(1), [int(i) for i in re.findall(r"\d+", mt.group(2))]
         last = depth == len(parts) - 1
         if not isinstance(node, dict):
-            raise ScenarioError(f"--set {path}: {key!r} is not inside a table")
-        if key not in node and not (last and not idx):
+            raise ScenarioError(f"{src}: field {path}: {key!r} is not inside a table")
+        if key not in node:
             if key == "lambda_" and "lambda" in node:
                 key = "lambda"
-            else:
-                raise ScenarioError(f"--set {path}: no field {key!r} (have: "
-                                    f"{', '.join(sorted(node))})")
+            elif not (last and not idx and create_last):
+                have = ", ".join(sorted(node)) or "nothing"
+                raise ScenarioError(f"{src}: field {path}: no field {key!r} (have: {have})")
         if last and not idx:
-            node[key] = value
-            return
+            return node, key
+        node_key: Any = key
+        for k, i in enumerate(idx):
+            target = node[node_key]
+            if not isinstance(target, list):
+                raise ScenarioError(f"{src}: field {path}: {part.split('[')[0]}"
+                                    f"{''.join(f'[{j}]' for j in idx[:k])} is not a list "
+                                    f"(got {target!r})")
+            if i >= len(target):
+                raise ScenarioError(f"{src}: field {path}: index {i} out of range (the list "
+                                    f"has {len(target)} entries)")
+            node, node_key = target, i
         if last:
-            target = node[key]
-            for i in idx[:-1]:
-                target = target[i]
-            if not isinstance(target, list) or idx[-1] >= len(target):
-                raise ScenarioError(f"--set {path}: index out of range")
-            target[idx[-1]] = value
-            return
-        node = node[key]
-        for i in idx:
-            if not isinstance(node, list) or i >= len(node):
-                raise ScenarioError(f"--set {path}: index out of range")
-            node = node[i]
+            return node, node_key
+        node = node[node_key]
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def get_path(data: dict[str, Any], path: str, src: str = "path") -> Any:
+    """The value at a dotted path such as ``controller.k[1]`` in a raw scenario mapping.
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the path and what is there instead.
+    """
+    node, key = _walk(data, path, src, create_last=False)
+    return node[key]
+
+
+def set_path(data: dict[str, Any], path: str, value: Any, src: str = "override") -> None:
+    """Set ``value`` at a dotted path such as ``controller.k[1]`` in a raw mapping."""
+    node, key = _walk(data, path, src, create_last=True)
+    node[key] = value
 
 
 def scenario_dict(sc: Scenario) -> dict[str, Any]:
@@ -173,12 +195,47 @@ def scenario_dict(sc: Scenario) -> dict[str, Any]:
 
 
 def with_overrides(sc: Scenario, overrides: dict[str, Any], src: str = "override") -> Scenario:
-    """Return a new validated scenario with dotted-path overrides applied."""
+    """Return a new validated scenario with dotted-path overrides applied.
+
+    Provenance follows the values: an override given as ``{value, tag, note}`` records its
+    own tag and note; a plain override records ``tag = "override"`` with the value it
+    replaced (and that value's tag and note) — an old note never stays on a new value.
+    """
     data = scenario_dict(sc)
+    replaced: dict[str, Any] = {}
     for path, value in overrides.items():
-        set_path(data, path, value)
+        try:
+            replaced[path] = get_path(data, path, src)
+        except ScenarioError:
+            replaced[path] = None  # a new key: set_path says whether it may be created
+        set_path(data, path, value, src)
     new = from_dict(data, src)
-    return new.model_copy(update={"provenance": sc.provenance})
+    return new.model_copy(update={"provenance": provenance_after(
+        sc.provenance, replaced, new.provenance)})
+
+
+def provenance_after(old: dict[str, dict[str, str]], replaced: dict[str, Any],
+                     tagged: dict[str, dict[str, str]]) -> dict[str, dict[str, str]]:
+    """Provenance of a scenario after overrides (the one rule, used by every override path).
+
+    ``old`` is the base scenario's provenance, ``replaced`` maps each overridden path to the
+    value it replaced, ``tagged`` the provenance the overrides carried themselves
+    (``{value, tag, note}``).  Entries at or below an overridden path are dropped; a tagged
+    override keeps its tag and note; a plain one gets ``tag = "override"`` and a note with the
+    replaced value (and that value's tag and note).
+    """
+    prov = {k: v for k, v in old.items()
+            if not any(k == p or k.startswith((f"{p}.", f"{p}[")) for p in replaced)}
+    for path, was_value in replaced.items():
+        if path in tagged:
+            prov[path] = tagged[path]
+            continue
+        was = old.get(path)
+        note = f"was {was_value!r}" + (f" ({was['tag']}: {was['note']})" if was else "")
+        prov[path] = {"tag": "override", "note": note}
+    for path, entry in tagged.items():  # tags inside an overridden table
+        prov.setdefault(path, entry)
+    return prov
 
 
 def _with(self: Scenario, **overrides: Any) -> Scenario:

@@ -30,7 +30,7 @@ NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, strict=True)
 
 
 # ----------------------------------------------------------------------------- simulation
@@ -53,6 +53,13 @@ class Simulation(_Strict):
     def _check(self) -> Simulation:
         if self.dt >= self.t_final:
             raise ValueError(f"dt must be < t_final (got dt={self.dt}, t_final={self.t_final})")
+        steps = self.t_final / self.dt
+        whole = max(1, round(steps))
+        if abs(steps - whole) > 1e-9 * max(1.0, steps):
+            near = self.t_final / whole
+            raise ValueError(f"t_final must be a whole number of steps dt (t_final/dt = "
+                             f"{steps:.6g}); the nearest dt that fits is {near:.12g} "
+                             f"({whole} steps), or change t_final")
         if self.timing == "sampled":
             if self.Ts is None:
                 raise ValueError("Ts is required when timing = 'sampled'")
