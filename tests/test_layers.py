@@ -13,7 +13,13 @@ RANK = {"core": 0, "_numba_cache": 0, "blocks": 1, "metrics": 1, "plants": 2,
         "studies": 9, "sweeps": 9, "__init__": 9.5, "cli": 10}
 
 
+#: modules that belong to another layer than their package (the sweeps' CLI is CLI)
+MODULE_LAYER = {"dynsurf.sweeps.cli": "cli", "dynsurf.sweeps.__main__": "cli"}
+
+
 def _layer(module: str) -> str:
+    if module in MODULE_LAYER:
+        return MODULE_LAYER[module]
     parts = module.split(".")
     return parts[1] if len(parts) > 1 else "__init__"
 

@@ -48,7 +48,7 @@ def test_scenario_holds_the_parameter_sheet():
 
 def test_reference_values_at_zero():
     sc = ds.scenario("liu2016/mimo3")
-    r = ds.simulate(sc.with_(**{"simulation.t_final": 3e-4, "controller.variant": "corrected"}))
+    r = ds.simulate(sc.with_(**{"simulation.t_final": 4e-4, "controller.variant": "corrected"}))
     # y_1d = 0.5 sin 2πt, y_2d = 0.8 sin πt, y_3d = sin πt + cos πt; e(0) = (1, 0.5, −0.5)
     assert [r[f"y_d{j}"][0] for j in (1, 2, 3)] == pytest.approx([0.0, 0.0, 1.0])
     assert [r[f"yd_dot{j}"][0] for j in (1, 2, 3)] == pytest.approx(

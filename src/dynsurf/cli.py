@@ -1,7 +1,10 @@
-"""Command line: ``dynsurf list | run | reproduce``.
+"""Command line: ``dynsurf list | run | reproduce | sweep``.
 
 Thin by design: parse, call the library, print.  Bad input (an unknown scenario, a bad
-``--set``, a value out of range) is one line on stderr and exit code 2, never a traceback.
+``--set``, a value out of range) is one line on stderr and exit code 2, never a traceback;
+an output that cannot be written (full disk, read-only file system, a file where a folder
+is needed) is one line naming the file and exit code 5.  Every exit code is in
+:data:`EXIT_CODES_HELP`.
 
 Examples
 --------
@@ -35,6 +38,37 @@ STUDIES = ("chen2016", "liu2016")
 #: Set to 1 to run ``reproduce`` in quick (test) mode, like the hidden ``--quick`` flag.
 QUICK_ENV = "DYNSURF_QUICK"
 
+#: Exit codes of ``dynsurf`` (when several apply, the largest is returned).
+EXIT_OK = 0
+#: ``reproduce``: a study failed or is unavailable (the others' outputs are still written).
+EXIT_FAILED = 1
+#: Bad input: unknown scenario, bad ``--set`` or option, invalid value, usage error.
+EXIT_USAGE = 2
+#: ``run``: the run stopped early (diverged, bound violated, singular law, invalid step);
+#: its partial results are still printed and written.
+EXIT_STOPPED = 3
+#: ``sweep``: some rows are not ok (error rows, diverged or other early stops), some chunks
+#: could not be computed, or (``--summary``) unreadable chunk files were skipped.
+EXIT_NOT_OK = 4
+#: An output could not be written (full disk, read-only, a file where a folder is needed).
+EXIT_OUTPUT = 5
+#: Interrupted (Ctrl-C).
+EXIT_INTERRUPTED = 130
+
+EXIT_CODES_HELP = """\
+exit codes:
+  0    ok
+  1    reproduce: a study failed or is unavailable (the others are still written)
+  2    bad input (unknown scenario, bad --set or option, invalid value)
+  3    run: the run stopped early (diverged, bound violated, singular, invalid step);
+       its partial results are still printed and written
+  4    sweep: some rows errored or did not end ok, or chunks were not computed (rerun to
+       retry); --summary: unreadable chunk files were skipped
+  5    an output could not be written (full disk, read-only, a file where a folder is
+       needed); the previous files are left intact
+  130  interrupted
+when several apply, the largest code (below 130) is returned"""
+
 
 class CliError(Exception):
     """A user error: printed as one line on stderr, exit code 2."""
@@ -51,14 +85,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="dynsurf",
         description="Adaptive neural dynamic surface control: simulate scenarios and "
-                    "reproduce the published studies.")
+                    "reproduce the published studies.",
+        epilog=EXIT_CODES_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--version", action="version", version=f"dynsurf {_version()}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 
     sub.add_parser("list", help="list the built-in scenarios with their description")
 
-    run = sub.add_parser("run", help="simulate one scenario and print its status and metrics")
+    run = sub.add_parser("run", help="simulate one scenario and print its status and metrics",
+                         epilog=EXIT_CODES_HELP,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scenario", metavar="FILE_OR_NAME",
                      help="a TOML file or a built-in name such as chen2016/smd-case1")
     run.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
@@ -68,7 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write the time series (CSV), a JSON summary and a PNG plot here")
 
     rep = sub.add_parser("reproduce", help="reproduce a paper's study: tables, figures, "
-                                           "metrics.csv")
+                                           "metrics.csv",
+                         epilog=EXIT_CODES_HELP,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
     rep.add_argument("study", nargs="?", default="all", choices=[*STUDIES, "all"],
                      help="which study (default: all)")
     rep.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
@@ -125,22 +164,32 @@ def _fmt(v: float) -> str:
 
 def _loops(names: list[str]) -> list[tuple[str, str, str]]:
     """``(label, error signal, input signal)`` of a SISO result or of each MIMO subsystem."""
-    if "e" in names:
-        return [("", "e", "v" if "v" in names else "u")]
-    out = []
-    j = 1
-    while f"e{j}" in names:
-        out.append((f"subsystem {j}", f"e{j}", f"v{j}" if f"v{j}" in names else f"u{j}"))
-        j += 1
-    return out
+    from dynsurf.results.result import loops
+
+    return loops(names)
+
+
+def _check_out_dir(out: Path) -> None:
+    """Refuse an ``--out`` that exists and is not a folder (exit code 5)."""
+    from dynsurf.core.atomic import OutputError
+
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out}: exists and is not a directory")
 
 
 def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:
-    """Simulate one scenario; print status and metrics; optionally save files."""
+    """Simulate one scenario; print status and metrics; optionally save files.
+
+    Returns :data:`EXIT_OK`, or :data:`EXIT_STOPPED` when the run stopped early (its partial
+    results are printed and written all the same).  ``--out`` files are written together
+    (:class:`~dynsurf.core.atomic.FileSet`); a failed write raises ``OutputError`` (exit 5).
+    """
     import dynsurf as ds
     from dynsurf.scenarios.loader import ScenarioError, with_overrides
 
     overrides = parse_sets(args.sets)
+    if args.out is not None:
+        _check_out_dir(args.out)
     try:
         sc = ds.load(args.scenario)
         if overrides:
@@ -158,8 +207,7 @@ def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:
     print(f"settings: t_final = {s.t_final:g} s, dt = {s.dt:g} s, solver = {s.solver}, "
           f"wall = {res.settings.get('wall_time_s', math.nan):.3g} s", file=stdout)
     print(f"status: {res.status.message}", file=stdout)
-    loops = _loops(res.names)
-    for label, err, ctl in loops:
+    for label, err, ctl in _loops(res.names):
         met = res.metrics(error=err, control=ctl)
         if label:
             print(f"{label} ({err}, {ctl}):", file=stdout)
@@ -167,22 +215,35 @@ def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:
         for k, v in met.items():
             print(f"  {k:<{width}} = {_fmt(v)}", file=stdout)
     if args.out is not None:
-        stem = _stem(sc.scenario.name)
-        try:
-            d = res.save(args.out, stem=stem)
-            if loops and loops[0][0]:  # MIMO: one error and one input axis per subsystem
-                fig = res.plot(*[e for _, e, _ in loops], *[c for _, _, c in loops])
-            else:
-                fig = res.plot()
-            png = d / f"{stem}.png"
-            fig.savefig(png, dpi=110)
-            import matplotlib.pyplot as plt
+        _write_run(res, args.out, _stem(sc.scenario.name), stdout)
+    if not res.ok:
+        print(f"dynsurf: run stopped early: {res.status.message}", file=sys.stderr)
+        return EXIT_STOPPED
+    return EXIT_OK
 
-            plt.close(fig)
-        except OSError as err:
-            raise CliError(f"--out {args.out}: {err.strerror or err}") from None
-        print(f"wrote {d / (stem + '.csv')}, {d / (stem + '.json')}, {png}", file=stdout)
-    return 0
+
+def _write_run(res: Any, out: Path, stem: str, stdout: TextIO) -> None:
+    """Write ``stem.csv``, ``stem.json`` and ``stem.png`` into ``out``, all or none.
+
+    Raises
+    ------
+    dynsurf.core.atomic.OutputError
+        A file could not be written; the previous files of ``stem`` are intact.
+    """
+    from dynsurf.core.atomic import FileSet
+
+    _check_out_dir(out)
+    fig = res.plot()
+    try:
+        with FileSet() as fs:
+            res.save(out, stem=stem, files=fs)
+            png = fs.write_with(out / f"{stem}.png",
+                                lambda fh: fig.savefig(fh, format="png", dpi=110))
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+    print(f"wrote {out / (stem + '.csv')}, {out / (stem + '.json')}, {png}", file=stdout)
 
 
 # ----------------------------------------------------------------------------- reproduce
@@ -230,7 +291,9 @@ def cmd_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> i
     Several studies run at once, each in its own process (:func:`studies.common.run_studies`);
     their progress shares one counter line on ``stderr``, and their tables are printed in
     the order of :data:`STUDIES` once all have finished.  A study that fails is reported by
-    name on ``stderr``, the others' tables and rows are still written, and the exit code is 1.
+    name on ``stderr``, the others' tables and rows are still written, and the exit code is 1
+    (5 when every failure was an output that could not be written).  An ``--out`` that
+    cannot be written (a file, a read-only file system) is refused before any study runs.
     """
     from dynsurf.studies.common import StudyFailure, run_studies, write_metrics_csv
 
@@ -256,7 +319,7 @@ def cmd_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> i
     total = None
     if all(callable(t) for t in totals):
         total = sum(int(t(quick)) for t in totals)  # type: ignore[misc]
-    args.out.mkdir(parents=True, exist_ok=True)
+    _check_writable(args.out)
     if modules:  # every study draws figures: import matplotlib once, before studies fork
         from dynsurf.study_plots import pyplot
 
@@ -271,20 +334,62 @@ def cmd_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> i
         print(f"dynsurf: {each}; all {time.perf_counter() - t0:.1f} s", file=stderr)
     rows: list[dict[str, Any]] = []
     failed: list[str] = []
+    io_failed: list[str] = []
     for name, res in outcomes.items():
         if isinstance(res, StudyFailure):
             print(f"dynsurf: study {name} failed: {res.message}", file=stderr)
             failed.append(name)
+            if _is_io_failure(res.message):
+                io_failed.append(name)
             continue
         rows += list(res.rows)
         print(res.text, file=stdout)
         print(file=stdout)
     if rows:
-        path = write_metrics_csv(rows, args.out / "metrics.csv")
+        try:
+            path = write_metrics_csv(rows, args.out / "metrics.csv")
+        except OSError as err:
+            raise _output_error(err, args.out / "metrics.csv") from None
         print(f"wrote {path} ({len(rows)} rows)", file=stdout)
+    if failed and len(io_failed) == len(failed):
+        return EXIT_OUTPUT
     if failed or (missing and args.study != "all") or not modules:
-        return 1
-    return 0
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+#: Exception names (as :class:`StudyFailure` messages start) that mean an I/O failure.
+_IO_ERRORS = ("OutputError", "OSError", "PermissionError", "FileExistsError",
+              "NotADirectoryError", "IsADirectoryError", "FileNotFoundError")
+
+
+def _is_io_failure(message: str) -> bool:
+    """True when a study's failure message is an output (I/O) error."""
+    return message.split(":", 1)[0].strip() in _IO_ERRORS
+
+
+def _output_error(err: OSError, path: Path) -> Exception:
+    """An :class:`~dynsurf.core.atomic.OutputError` naming ``path`` (or the error's file)."""
+    from dynsurf.core.atomic import OutputError
+
+    if isinstance(err, OutputError):
+        return err
+    where = err.filename if err.filename is not None else path
+    return OutputError(f"{where}: cannot write: {err.strerror or err}")
+
+
+def _check_writable(out: Path) -> None:
+    """Create ``out`` and write (then remove) a probe file there, or raise ``OutputError``."""
+    from dynsurf.core.atomic import write_text
+
+    _check_out_dir(out)
+    probe = out / ".dynsurf-write-probe"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        write_text(probe, "")
+        probe.unlink()
+    except OSError as err:
+        raise _output_error(err, out) from None
 
 
 def _reproduce_job(mod: Any, out: Path, quick: bool) -> StudyJob:
@@ -306,8 +411,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, or a usage error argparse printed
-        return exc.code if isinstance(exc.code, int) else 2
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     stdout, stderr = sys.stdout, sys.stderr
+    from dynsurf.core.atomic import OutputError
+
     try:
         if args.command == "list":
             return cmd_list(stdout)
@@ -318,14 +425,21 @@ def main(argv: list[str] | None = None) -> int:
         return cmd_reproduce(args, stdout, stderr)
     except CliError as err:
         print(f"dynsurf: error: {err}", file=stderr)
-        return 2
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print("dynsurf: interrupted", file=stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # e.g. `dynsurf list | head`: stop quietly
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 1
+    except OutputError as err:
+        print(f"dynsurf: error: {' '.join(str(err).split())}", file=stderr)
+        return EXIT_OUTPUT
+    except OSError as err:  # any other I/O failure: one line, never a traceback
+        where = f"{err.filename}: " if err.filename is not None else ""
+        print(f"dynsurf: error: {where}{err.strerror or err}", file=stderr)
+        return EXIT_OUTPUT
 
 
 if __name__ == "__main__":  # pragma: no cover

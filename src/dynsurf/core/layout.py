@@ -24,6 +24,8 @@ DIVERGED = 1
 BOUND_VIOLATION = 2
 SINGULAR = 3
 INVALID_STEP = 4
+NOT_RUN = 5  # a batch run never started (an earlier run's input was invalid)
+INVALID_INPUT = 6  # a batch run whose overrides were invalid (simulate_batch on_error="record")
 
 STATUS_NAMES = {
     OK: "ok",
@@ -31,6 +33,8 @@ STATUS_NAMES = {
     BOUND_VIOLATION: "bound violated",
     SINGULAR: "singular control law",
     INVALID_STEP: "invalid step",
+    NOT_RUN: "not run",
+    INVALID_INPUT: "invalid input",
 }
 
 # metric accumulator columns

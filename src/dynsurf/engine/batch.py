@@ -40,11 +40,12 @@ import numba
 import numpy as np
 from pydantic import ValidationError
 
-from dynsurf.core.layout import IP_FAMILY, IP_NSIG
+from dynsurf.core.layout import INVALID_INPUT, IP_FAMILY, IP_NSIG, NOT_RUN
 from dynsurf.core.packing import Packed
 from dynsurf.engine import dispatch
 from dynsurf.engine.simulate import (
     KernelSettings,
+    check_size,
     kernel_settings,
     make_result,
     pack,
@@ -150,7 +151,11 @@ class BatchResult:
         except ImportError as err:  # pragma: no cover
             raise ImportError("BatchResult.to_pandas needs pandas: pip install "
                               "'dynsurf[pandas]'") from err
-        return pd.DataFrame.from_records(self.to_records()).set_index("run")
+        cols = ["run", *METRIC_NAMES, "status", "status_code", "status_time",
+                "status_message", "steps_done"]
+        recs = self.to_records()
+        frame = pd.DataFrame.from_records(recs) if recs else pd.DataFrame(columns=cols)
+        return frame.set_index("run")
 
 
 def _plain(v: Any) -> Any:
@@ -282,9 +287,19 @@ def _metrics(acc: np.ndarray, packed: Packed, done: int, dt: float) -> dict[str,
                             acc[packed.metric_signals.index("v")], dur)
 
 
+class BatchError(ScenarioError):
+    """An invalid run stopped a batch; ``.partial`` holds the runs computed until then.
+
+    Runs not started have the status ``not run``.
+    """
+
+    partial: BatchResult | None = None
+
+
 def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | None = None,
                    *, scenarios: Sequence[Scenario] | None = None, record: bool = False,
-                   workers: int | None = None, plant: Any = None) -> BatchResult:
+                   workers: int | None = None, plant: Any = None,
+                   on_error: str = "raise") -> BatchResult:
     """Simulate many closed loops, the compiled kernel calls spread over threads.
 
     Parameters
@@ -308,6 +323,11 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
     plant : FunctionPlant, optional
         A :func:`dynsurf.plant`-decorated compiled plant replacing every run's plant (a
         :class:`~dynsurf.PythonPlant` is refused: it runs interpreted, one run at a time).
+    on_error : {"raise", "record"}
+        An invalid run (bad override, size limit): ``"raise"`` raises :class:`BatchError`
+        (one line naming ``overrides[i]``) carrying the runs computed so far in
+        ``.partial``; ``"record"`` gives that run the status ``invalid input`` (the message
+        in ``status[i].where``) and runs the others.
 
     Returns
     -------
@@ -330,6 +350,8 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
     ``record_every``), over ``steps_done · dt``, as in :meth:`Result.metrics`.
     """
     t_start = time.perf_counter()
+    if on_error not in ("raise", "record"):
+        raise ValueError(f"on_error must be 'raise' or 'record' (got {on_error!r})")
     if plant is not None and not hasattr(plant, "compiled"):
         raise ValueError("plant: a PythonPlant runs interpreted, one run at a time "
                          "(ds.simulate(..., plant=...)); for batches use a compiled plant: "
@@ -337,7 +359,7 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
     nthreads = _check_workers(workers)
     make, n, ovs = _runs(base, overrides, scenarios)
     metrics: list[dict[str, float]] = [{} for _ in range(n)]
-    status: list[Status] = [Status() for _ in range(n)]
+    status: list[Status] = [Status(code=NOT_RUN) for _ in range(n)]
     final: list[np.ndarray] = [np.zeros(0) for _ in range(n)]
     names: list[list[str]] = [[] for _ in range(n)]
     steps = np.zeros(n, dtype=np.int64)
@@ -357,21 +379,37 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
             results[i] = make_result(sc, pk, ks, out.done, out.sig_rec, out.acc, out.info,
                                      True, out.wall, "compiled (batch)")
 
-    def prepare(i: int) -> tuple[int, Scenario, Packed, KernelSettings, Any]:
-        sc = make(i)
-        if plant is None:
-            _check_scenario(i, sc)
-        pk = pack(sc, plant)
-        ks = kernel_settings(sc)
+    def prepare(i: int) -> tuple[int, Scenario, Packed, KernelSettings, Any] | None:
+        try:
+            sc = make(i)
+            if plant is None:
+                _check_scenario(i, sc)
+            pk = pack(sc, plant)
+            ks = kernel_settings(sc)
+            check_size(pk, ks, record)
+        except ValueError as err:  # ScenarioError included: one line
+            msg = str(err) if str(err).startswith(f"overrides[{i}]") else \
+                f"overrides[{i}]: {err}"
+            if on_error == "raise":
+                raise BatchError(msg) from None
+            status[i] = Status(code=INVALID_INPUT, where=msg)
+            return None
         layouts.add(_group_key(pk, ks, record))
         # resolved here, in one thread: two workers never build the same family's kernel
         return i, sc, pk, ks, dispatch.kernel_for(pk.ip)
 
-    _pipeline(n, prepare, finish, nthreads)
-    return BatchResult(metrics=metrics, status=status, final_state=final, steps_done=steps,
+    def result() -> BatchResult:
+        return BatchResult(metrics=metrics, status=status, final_state=final, steps_done=steps,
                        overrides=ovs, results=results, wall_time_s=time.perf_counter() - t_start,
                        kernel_time_s=float(walls.sum()), groups=len(layouts),
                        workers=nthreads, state_names=names)
+
+    try:
+        _pipeline(n, prepare, finish, nthreads)
+    except BatchError as err:
+        err.partial = result()
+        raise
+    return result()
 
 
 _STOP = object()
@@ -394,8 +432,8 @@ def _pipeline(n: int, prepare: Callable[[int], Any], finish: Callable[..., None]
             item = todo.get()
             if item is _STOP:
                 return
-            if failed.is_set():
-                continue  # drain
+            if failed.is_set() or item is None:
+                continue  # drain, or an invalid run recorded by prepare
             try:
                 finish(*item)
             except BaseException as err:  # noqa: BLE001 - re-raised by the caller
@@ -412,8 +450,11 @@ def _pipeline(n: int, prepare: Callable[[int], Any], finish: Callable[..., None]
                 break
             todo.put(prepare(i))
     except BaseException as err:
+        # an invalid run stops the preparing; the runs already prepared still finish (their
+        # results reach the caller, e.g. in BatchError.partial), unless it was an interrupt
         errors.insert(0, err)
-        failed.set()
+        if not isinstance(err, Exception):
+            failed.set()
     finally:
         for _ in threads:
             todo.put(_STOP)

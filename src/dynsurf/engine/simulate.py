@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import math
+import os
 import time
 import warnings
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -115,6 +117,9 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
     >>> res = ds.simulate(ds.scenario("chen2016/smd-case1"))  # doctest: +SKIP
     >>> res.metrics()["IAE"]  # doctest: +SKIP
     """
+    sc = _scenario_arg(sc)
+    if on_failure not in ("warn", "raise", "ignore"):
+        raise ValueError(f"on_failure must be 'warn', 'raise' or 'ignore' (got {on_failure!r})")
     packed = pack(sc, plant)
     interpreted = plant is not None and not hasattr(plant, "compiled")
     if sc.simulation.solver == "adaptive":
@@ -129,10 +134,23 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
         kernel = interpreted_kernel(plant)
         engine = "interpreted (Python plant)"
     ks = kernel_settings(sc)
+    check_size(packed, ks, record)
     out = run_packed(packed, ks, record, kernel)
     res = make_result(sc, packed, ks, out.done, out.sig_rec, out.acc, out.info, record,
                       out.wall, engine)
     return _finish(res, on_failure)
+
+
+def _scenario_arg(sc: Any) -> Scenario:
+    """A Scenario, or a built-in name / TOML path loaded; anything else is a one-line error."""
+    if isinstance(sc, Scenario):
+        return sc
+    if isinstance(sc, (str, Path)):
+        from dynsurf.scenarios.loader import load
+
+        return load(sc)
+    raise TypeError(f"simulate: expected a Scenario (ds.scenario(name), ds.load(path)) or a "
+                    f"built-in name or TOML path (got {type(sc).__name__} {sc!r:.60})")
 
 
 @dataclass
@@ -194,6 +212,54 @@ class KernelSettings:
         return self.n_steps // self.stride + 1
 
 
+#: Default limits of :func:`check_size` (environment: ``DYNSURF_MAX_RUN_MB``,
+#: ``DYNSURF_MAX_STEPS``).
+MAX_RUN_MB = 8192.0
+MAX_STEPS = 2e9
+
+
+def _limit(name: str, default: float) -> float:
+    raw = os.environ.get(name)
+    if raw is None:
+        return default
+    try:
+        val = float(raw)
+    except ValueError:
+        raise ValueError(f"{name} must be a number (got {raw!r})") from None
+    if not val > 0:
+        raise ValueError(f"{name} must be > 0 (got {raw!r})")
+    return val
+
+
+def run_memory_mb(packed: Packed, ks: KernelSettings, record: bool) -> float:
+    """Estimated memory of one run's outputs in MB (the recorded series dominates)."""
+    rows = ks.n_rec if record else 1
+    nsig = int(packed.ip[IP_NSIG])
+    return (rows * nsig * 8 + rows * 8 + packed.x0.size * 8 * 8) / 1e6
+
+
+def check_size(packed: Packed, ks: KernelSettings, record: bool) -> None:
+    """Refuse, before allocating, a run whose record or length exceeds the limits.
+
+    Raises
+    ------
+    ValueError
+        One line with the estimate, the limit and what to change.
+    """
+    mb = run_memory_mb(packed, ks, record)
+    limit = _limit("DYNSURF_MAX_RUN_MB", MAX_RUN_MB)
+    if mb > limit:
+        raise ValueError(f"simulation: recording {ks.n_steps:.3g} steps × "
+                         f"{int(packed.ip[IP_NSIG])} signals needs ≈ {mb / 1e3:.3g} GB (limit "
+                         f"{limit / 1e3:.3g} GB, DYNSURF_MAX_RUN_MB); raise "
+                         "simulation.record_every, pass record=False or shorten t_final")
+    steps = _limit("DYNSURF_MAX_STEPS", MAX_STEPS)
+    if ks.n_steps > steps:
+        raise ValueError(f"simulation: t_final/dt = {ks.n_steps:.3g} steps exceeds the limit "
+                         f"{steps:.3g} (DYNSURF_MAX_STEPS; ≈ 0.3 µs–4 µs per step); "
+                         "shorten t_final or raise dt")
+
+
 def kernel_settings(sc: Scenario) -> KernelSettings:
     """The kernel's scalar arguments for a fixed-step scenario."""
     s = sc.simulation
@@ -207,10 +273,16 @@ def kernel_settings(sc: Scenario) -> KernelSettings:
 def make_result(sc: Scenario, packed: Packed, ks: KernelSettings, done: int,
                 sig_rec: np.ndarray, acc: np.ndarray, info: np.ndarray, record: bool,
                 wall: float, engine: str) -> Result:
-    """Assemble the :class:`Result` of one kernel run (copies what it keeps)."""
+    """Assemble the :class:`Result` of one kernel run.
+
+    The recorded series is kept as the kernel filled it (no second full copy: a long run's
+    record is the largest allocation of a run, see :func:`check_size`); a run that stopped
+    early keeps a view of its filled rows.
+    """
     kept = done // ks.stride + 1 if record else 1
     t = np.arange(kept) * (ks.stride * ks.dt)
-    res = Result(t=t, data=sig_rec[:kept].copy(), names=list(packed.signal_names),
+    data = sig_rec if kept == sig_rec.shape[0] else sig_rec[:kept]
+    res = Result(t=t, data=data, names=list(packed.signal_names),
                  scenario=scenario_dict(sc), settings=_settings(sc, packed, wall, engine),
                  status=status_of(packed, info),
                  acc={name: acc[j].copy() for j, name in enumerate(packed.metric_signals)})
@@ -239,7 +311,8 @@ def _simulate_adaptive(sc: Scenario, packed: Packed) -> Result:
     dx = np.zeros_like(x0)
 
     def fun(t: float, x: np.ndarray) -> np.ndarray:
-        fam.rhs(t, x, m, p, ip, dx, w, False, info)
+        # implicit methods (BDF, Radau) pass strided views for their Jacobians
+        fam.rhs(t, np.ascontiguousarray(x, dtype=float), m, p, ip, dx, w, False, info)
         return dx.copy()
 
     n_steps = s.n_steps

@@ -120,23 +120,29 @@ class CompiledPlant:
 
 
 def cache_dir() -> Path:
-    """Directory of the generated modules: beside numba's cache, else a temporary one."""
-    import numba
+    """Directory of the generated modules: ``plants/`` in dynsurf's resolved numba cache.
 
-    base = getattr(numba.config, "CACHE_DIR", "") or os.environ.get("NUMBA_CACHE_DIR", "")
-    candidates = [Path(base) / "plants"] if base else []
-    candidates.append(Path(tempfile.gettempdir()) / f"dynsurf-plants-{os.getuid()}")
-    for d in candidates:
-        try:
+    That is :func:`dynsurf._numba_cache.cache_root` (keyed by dynsurf's source hash, with a
+    per-user temporary fallback when the configured location is read-only).  When nothing is
+    writable, an existing read-only ``plants/`` is still returned (the modules already there
+    load; a new one cannot be written).
+
+    Raises
+    ------
+    OSError
+        When there is no writable directory and no read-only ``plants/`` either.
+    """
+    from dynsurf._numba_cache import GENERATED_SUBDIR, cache_location
+
+    loc = cache_location()
+    if loc.root is not None:
+        d = loc.root / GENERATED_SUBDIR
+        if loc.writable:
             d.mkdir(parents=True, exist_ok=True)
-            probe = d / f".probe-{os.getpid()}"
-            probe.write_text("")
-            probe.unlink()
             return d
-        except OSError:
-            continue
-    raise OSError("no writable directory for compiled plants (tried "
-                  + ", ".join(str(c) for c in candidates) + ")")
+        if d.is_dir():
+            return d
+    raise OSError(f"no writable directory for compiled plants ({loc.note})")
 
 
 def _write_atomic(path: Path, text: str) -> None:

@@ -6,16 +6,74 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
 from dynsurf import metrics as M
+from dynsurf.core.atomic import FileSet, write_with
 from dynsurf.core.layout import ACC_SIZE, OK, STATUS_NAMES
 
 if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
     from matplotlib.figure import Figure
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` as strict-JSON data: non-finite floats become ``None``, recursively.
+
+    Dicts (keys made strings), lists, tuples and sets are walked; numpy scalars and arrays
+    become Python numbers and lists; paths and any other object become their ``str``.
+
+    Parameters
+    ----------
+    obj : Any
+        Plain data, possibly holding numpy values, ``nan`` or ``inf``.
+
+    Returns
+    -------
+    Any
+        Data that ``json.dumps(..., allow_nan=False)`` accepts.
+    """
+    if obj is None or isinstance(obj, (bool, str)):
+        return obj
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+        if isinstance(obj, (bytes, complex)):
+            return str(obj)
+        return json_safe(obj)
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, set, frozenset)):
+        return [json_safe(v) for v in obj]
+    return str(obj)
+
+
+def json_text(obj: Any, indent: int | None = 2) -> str:
+    """Strict JSON text of ``obj`` (see :func:`json_safe`): never ``NaN`` or ``Infinity``."""
+    return json.dumps(json_safe(obj), indent=indent, allow_nan=False) + "\n"
+
+
+def loops(names: list[str]) -> list[tuple[str, str, str]]:
+    """``(label, error signal, input signal)`` of a SISO result or of each MIMO subsystem.
+
+    A SISO result (signal ``e``) has one loop with an empty label; a MIMO result has
+    ``("subsystem j", "ej", "vj")`` for ``j = 1, 2, …`` (``uj`` when it has no ``vj``).
+    """
+    if "e" in names:
+        return [("", "e", "v" if "v" in names else "u")]
+    out = []
+    j = 1
+    while f"e{j}" in names:
+        out.append((f"subsystem {j}", f"e{j}", f"v{j}" if f"v{j}" in names else f"u{j}"))
+        j += 1
+    return out
 
 
 @dataclass(frozen=True)
@@ -25,7 +83,8 @@ class Status:
     Attributes
     ----------
     code : int
-        0 ok, 1 diverged, 2 bound violated, 3 singular law, 4 invalid step.
+        0 ok, 1 diverged, 2 bound violated, 3 singular law, 4 invalid step, 5 not run,
+        6 invalid input (batches).
     time : float
         Time of the stop (``nan`` when ok).
     where : str
@@ -54,6 +113,8 @@ class Status:
         """One line for people."""
         if self.ok:
             return "ok"
+        if math.isnan(self.time):  # not a stop in time: invalid input, not run
+            return f"{self.name}: {self.where}" if self.where else self.name
         return f"{self.name} at t = {self.time:.6g} s: {self.where} = {self.value:.6g}"
 
 
@@ -152,25 +213,36 @@ class Result:
         df.insert(0, "t", self.t)
         return df.set_index("t")
 
-    def to_csv(self, path: str | Path) -> Path:
-        """Write ``t`` and every signal as CSV (header row of names); return the path."""
-        path = Path(path)
+    def _write_csv(self, fh: IO[bytes]) -> None:
         header = ",".join(["t", *self.names])
-        np.savetxt(path, np.column_stack([self.t, self.data]), delimiter=",", header=header,
-                   comments="", fmt="%.17g")
-        return path
+        np.savetxt(fh, np.column_stack([self.t, self.data]), delimiter=",", header=header,
+                   comments="", fmt="%.17g", encoding="utf-8")
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write ``t`` and every signal as CSV (header row of names); return the path.
+
+        The file is written atomically (:func:`dynsurf.core.atomic.write_with`): it is
+        complete or, on failure, the previous file is left as it was.
+
+        Raises
+        ------
+        dynsurf.core.atomic.OutputError
+            The file could not be written (one line naming it).
+        """
+        return write_with(path, self._write_csv)
 
     def to_mat(self, path: str | Path) -> Path:
-        """Write a MATLAB ``.mat`` file: ``t``, one variable per signal, and ``meta`` (JSON)."""
+        """Write a MATLAB ``.mat`` file: ``t``, one variable per signal, and ``meta`` (JSON).
+
+        Written atomically, like :meth:`to_csv`.
+        """
         from scipy.io import savemat
 
-        path = Path(path)
         out: dict[str, Any] = {"t": self.t}
         for i, n in enumerate(self.names):
             out[n] = self.data[:, i]
-        out["meta"] = json.dumps(self.meta(), default=str)
-        savemat(path, out, do_compression=True)
-        return path
+        out["meta"] = json_text(self.meta(), indent=None)
+        return write_with(path, lambda fh: savemat(fh, out, do_compression=True))
 
     def meta(self) -> dict[str, Any]:
         """Scenario, settings and status as plain data."""
@@ -179,23 +251,98 @@ class Result:
                            "time": self.status.time, "where": self.status.where,
                            "value": self.status.value, "message": self.status.message}}
 
-    def save(self, directory: str | Path, stem: str = "run") -> Path:
-        """Write ``stem.csv`` and ``stem.json`` (scenario, settings, status, metrics)."""
+    def loop_metrics(self) -> dict[str, Any]:
+        """The metrics ``dynsurf run`` prints: flat for SISO, one dict per MIMO subsystem.
+
+        Returns
+        -------
+        dict
+            SISO: ``{"IAE": …, …}`` of ``e`` and ``v`` (``u`` without ``v``); MIMO:
+            ``{"subsystem 1": {"IAE": …, …}, …}`` of ``e1``/``v1``, ``e2``/``v2``, …;
+            empty when the result has no error signal.
+        """
+        lp = loops(self.names)
+        if len(lp) == 1 and not lp[0][0]:
+            return self.metrics(error=lp[0][1], control=lp[0][2])
+        return {label: self.metrics(error=e, control=c) for label, e, c in lp}
+
+    def save(self, directory: str | Path, stem: str = "run", *,
+             files: FileSet | None = None) -> Path:
+        """Write ``stem.csv`` and ``stem.json`` (scenario, settings, status, metrics).
+
+        The JSON is strict (non-finite numbers are ``null``); its ``metrics`` are those of
+        :meth:`loop_metrics`, and ``metric_signals`` names the error and input signal of
+        each set.  Both files appear together or not at all (:class:`FileSet`): a failed
+        write leaves the previous files of ``stem`` intact.
+
+        Parameters
+        ----------
+        directory : str or Path
+            Output folder (created if missing).
+        stem : str
+            File name without suffix.
+        files : FileSet, optional
+            Stage both files in this set instead (they appear when its ``with`` block ends),
+            to write them together with other files.
+
+        Returns
+        -------
+        Path
+            ``directory``.
+
+        Raises
+        ------
+        dynsurf.core.atomic.OutputError
+            A file could not be written (one line naming it).
+        """
         d = Path(directory)
-        d.mkdir(parents=True, exist_ok=True)
-        self.to_csv(d / f"{stem}.csv")
         meta = self.meta()
-        meta["metrics"] = self.metrics() if "e" in self.names else {}
-        (d / f"{stem}.json").write_text(json.dumps(meta, indent=2, default=str))
+        meta["metrics"] = self.loop_metrics()
+        lp = loops(self.names)
+        sig = {label: {"error": e, "control": c} for label, e, c in lp}
+        meta["metric_signals"] = sig[""] if len(lp) == 1 and not lp[0][0] else sig
+        text = json_text(meta)
+        if files is not None:
+            files.write_with(d / f"{stem}.csv", self._write_csv)
+            files.write_text(d / f"{stem}.json", text)
+            return d
+        with FileSet() as fs:
+            fs.write_with(d / f"{stem}.csv", self._write_csv)
+            fs.write_text(d / f"{stem}.json", text)
         return d
 
+    def plot_names(self) -> tuple[str, ...]:
+        """What :meth:`plot` draws by default: ``y``, ``e``, ``u`` (SISO), or every
+        subsystem's error and input (MIMO)."""
+        names = tuple(n for n in ("y", "e", "u") if n in self.names)
+        if names:
+            return names
+        lp = loops(self.names)
+        return (*[e for _, e, _ in lp], *[c for _, _, c in lp])
+
     def plot(self, *names: str, ax: Any = None) -> Figure:
-        """Plot signals against time, one axis per name (default: y with y_d, e, u with v).
+        """Plot signals against time, one axis per name (default: :meth:`plot_names`;
+        ``y`` also draws ``y_d`` and ``u`` also ``v``).
 
         Returns
         -------
         matplotlib.figure.Figure
+
+        Raises
+        ------
+        ValueError
+            A name is not a signal of this result (the message lists the available ones),
+            or there is nothing to plot.
         """
         from dynsurf.plots import plot_result
 
+        unknown = [n for n in names if n not in self.names]
+        if unknown:
+            raise ValueError(f"cannot plot unknown signal{'s' if len(unknown) > 1 else ''} "
+                             f"{', '.join(map(repr, unknown))}; available: "
+                             f"{', '.join(self.names)}")
+        names = names or self.plot_names()
+        if not names:
+            raise ValueError(f"nothing to plot by default; name signals (available: "
+                             f"{', '.join(self.names)})")
         return plot_result(self, *names, ax=ax)

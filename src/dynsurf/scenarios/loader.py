@@ -103,15 +103,30 @@ def from_dict(data: dict[str, Any], src: str = "<dict>") -> Scenario:
 
 
 def resolve(name_or_path: str | Path) -> Path:
-    """Map a built-in name (``chen2016/smd-case1``) or a path to an existing TOML file."""
+    """Map a built-in name (``chen2016/smd-case1``) or a path to an existing TOML file.
+
+    Raises
+    ------
+    ScenarioError
+        For an empty name, a folder, something that is not a regular file (a FIFO would
+        block), or a name that is neither a file nor a built-in.
+    """
+    if not isinstance(name_or_path, (str, Path)):
+        raise ScenarioError(f"scenario: expected a built-in name or a path to a TOML file "
+                            f"(got {type(name_or_path).__name__} {name_or_path!r})")
+    if str(name_or_path).strip() in ("", "."):
+        raise ScenarioError(f"{name_or_path!r}: empty scenario name (give a built-in name, "
+                            "see `dynsurf list`, or a path to a TOML file)")
     p = Path(name_or_path)
-    if p.suffix == ".toml" and p.exists():
-        return p
     cand = _data_root() / f"{name_or_path}.toml"
-    if cand.exists():
-        return cand
-    if p.exists():
-        return p
+    for path in (p, cand):
+        if path.exists() and (path.suffix == ".toml" or path is cand or not cand.exists()):
+            if path.is_dir():
+                raise ScenarioError(f"{name_or_path}: is a folder, not a scenario file")
+            if not path.is_file():
+                raise ScenarioError(f"{name_or_path}: not a regular file (a FIFO or device "
+                                    "cannot be a scenario)")
+            return path
     raise ScenarioError(f"{name_or_path}: no such file or built-in scenario "
                         f"(built-ins: {', '.join(builtin_names())})")
 
@@ -121,7 +136,16 @@ def load(name_or_path: str | Path) -> Scenario:
     path = resolve(name_or_path)
     src = str(name_or_path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        raw = path.read_bytes()
+    except OSError as err:
+        raise ScenarioError(f"{src}: cannot read: {err.strerror or err}") from None
+    try:
+        text = raw.decode("utf-8-sig")  # a UTF-8 byte-order mark is accepted
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"{src}: not UTF-8 text (byte {raw[err.start]:#04x} at offset "
+                            f"{err.start}); save the file as UTF-8") from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(f"{src}: not valid TOML: {err}") from None
     return from_dict(data, src)

@@ -5,21 +5,42 @@ compiles only its own closed-loop family, so on a cold start the families compil
 and a study's figures are drawn while another one simulates.  The processes report back over
 pipes, so only the calling process writes progress, and a study that fails (or whose process
 dies) is reported by name without stopping the others.
+
+Child processes never outlive the command that started them (also used by the sweep pool,
+:mod:`dynsurf.sweeps.executors`):
+
+* every child calls :func:`die_with_parent`: on Linux the kernel sends it ``SIGKILL`` when its
+  parent ends (``prctl(PR_SET_PDEATHSIG)``), so even a ``SIGKILL`` of the parent leaves
+  nothing behind; elsewhere a watchdog thread ends the child when its parent changes.  The
+  children of the studies call it through a ``multiprocessing`` after-fork hook, so the
+  worker pools a study forks itself are covered too;
+* children ignore ``SIGINT`` (a Ctrl-C reaches the whole terminal process group): the parent
+  decides, with :func:`stop_children_on_signals`, which stops its children at once on
+  ``SIGINT``, ``SIGTERM`` or ``SIGHUP`` and unwinds (``KeyboardInterrupt``, exit 130, or
+  :class:`Terminated`, exit 128 + signal, with a one-line message).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import math
 import multiprocessing as mp
+import multiprocessing.util
+import os
 import signal
 import sys
+import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
-from typing import Any
+from types import FrameType
+from typing import IO, Any
+
+from dynsurf.core.atomic import write_with
 
 Progress = Callable[[str], None]
 #: A study to run: called with a progress callback, returns the study's output.
@@ -65,7 +86,16 @@ def _cell(v: Any) -> str:
 
 
 def write_metrics_csv(rows: list[dict[str, Any]], path: Path) -> Path:
-    """Write rows with the fixed column order (unknown keys appended at the end)."""
+    """Write rows with the fixed column order (unknown keys appended at the end).
+
+    The file is written atomically (:func:`dynsurf.core.atomic.write_with`): it holds every
+    row or keeps its previous content.
+
+    Raises
+    ------
+    dynsurf.core.atomic.OutputError
+        One line naming the file, when it cannot be written.
+    """
     cols = list(P1_COLUMNS)
     if any("subsystem" in r for r in rows):
         cols += P2_COLUMNS
@@ -74,12 +104,16 @@ def write_metrics_csv(rows: list[dict[str, Any]], path: Path) -> Path:
         for k in r:
             if k not in cols:
                 cols.append(k)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as fh:
-        wr = csv.writer(fh)
+
+    def write(fh: IO[bytes]) -> None:
+        text = io.TextIOWrapper(fh, encoding="utf-8", newline="", write_through=True)
+        wr = csv.writer(text)
         wr.writerow(cols)
         for r in rows:
             wr.writerow([_cell(r.get(c)) for c in cols])
+        text.detach()  # leave the binary file open for write_with to flush and rename
+
+    write_with(path, write)
     return path
 
 
@@ -109,6 +143,211 @@ def _describe(err: BaseException) -> str:
 def can_fork() -> bool:
     """True where worker processes can be forked (Linux): they inherit the loaded engine."""
     return sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
+
+
+# ----------------------------------------------------------------------------- lifetimes
+#: Seconds between two looks at the parent's pid by the watchdog thread (no ``prctl``).
+WATCH_PARENT_S = 0.5
+#: Seconds a child gets to end after ``SIGTERM`` before it is killed.
+STOP_GRACE_S = 2.0
+#: Seconds a study's process gets to exit once its result is in.
+EXIT_AFTER_RESULT_S = 10.0
+_PR_SET_PDEATHSIG = 1
+
+
+class Terminated(SystemExit):
+    """``SIGTERM`` or ``SIGHUP`` arrived: unwind (``finally`` blocks run), then exit.
+
+    A :class:`SystemExit` whose ``code`` is ``128 + signal`` (143 for ``SIGTERM``), raised in
+    the main thread by the handler of :func:`stop_children_on_signals`.
+
+    Attributes
+    ----------
+    signum : int
+        The signal received.
+    """
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(128 + int(signum))
+        self.signum = int(signum)
+
+
+def _set_parent_death_signal(sig: int) -> bool:
+    """Have the kernel send ``sig`` to this process when its parent ends (Linux only)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        return int(libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)) == 0
+    except (OSError, AttributeError, TypeError, ValueError):
+        return False
+
+
+def _watch_parent(parent_pid: int, period: float) -> None:
+    """Body of the watchdog thread: end this process once its parent has changed."""
+    while True:
+        time.sleep(period)
+        if os.getppid() != parent_pid:
+            os._exit(1)
+
+
+def _child_signals() -> None:
+    """In a child: ignore ``SIGINT`` (the parent stops its children), default ``SIGTERM``."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    with contextlib.suppress(ValueError, OSError):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        if hasattr(signal, "SIGHUP"):
+            signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
+
+def die_with_parent(parent_pid: int | None = None) -> None:
+    """Make this (child) process end when its parent ends, however the parent ends.
+
+    Call it first thing in a child process (a pool ``initializer``, a forked worker).
+
+    Parameters
+    ----------
+    parent_pid : int, optional
+        The process that started this one (default: the current parent).  When it has
+        already ended, this process ends at once.
+
+    Notes
+    -----
+    On Linux, ``prctl(PR_SET_PDEATHSIG, SIGKILL)``: the kernel kills this process when the
+    thread that started it ends, even when the parent is killed with ``SIGKILL``.  Elsewhere
+    (or when ``prctl`` fails) a daemon thread ends this process within
+    :data:`WATCH_PARENT_S` of ``os.getppid()`` changing.  In the main thread it also sets
+    ``SIGINT`` to be ignored and ``SIGTERM`` / ``SIGHUP`` to their default action: a Ctrl-C
+    reaches every process of the terminal, and the parent alone decides (it stops its
+    children, :func:`stop_children_on_signals`); a handler inherited through ``fork`` would
+    only run between two Python bytecodes, not inside a compiled kernel.
+    """
+    expected = os.getppid() if parent_pid is None else int(parent_pid)
+    _child_signals()
+    if not _set_parent_death_signal(signal.SIGKILL):
+        threading.Thread(target=_watch_parent, args=(expected, WATCH_PARENT_S), daemon=True,
+                         name="dynsurf-watch-parent").start()
+    if os.getppid() != expected:  # the parent ended before the death signal was armed
+        os._exit(1)
+
+
+class _AfterFork:
+    """A ``multiprocessing`` after-fork hook: each forked child calls :func:`die_with_parent`.
+
+    Registered while an instance is alive (the registry holds it weakly).  A forked child
+    inherits the registry, so processes it forks in turn (a study's own worker pool) run the
+    hook too.
+    """
+
+    def in_child(self) -> None:
+        parent = mp.parent_process()
+        die_with_parent(parent.pid if parent is not None else None)
+
+
+@contextlib.contextmanager
+def children_die_with_parent() -> Iterator[None]:
+    """While active, every process forked by :mod:`multiprocessing` calls :func:`die_with_parent`.
+
+    Covers the processes this process forks and, through the inherited hook, the processes
+    they fork (e.g. a ``ProcessPoolExecutor`` with the ``fork`` context inside a study).
+    Spawned pools pass :func:`die_with_parent` as their ``initializer`` instead.
+    """
+    hook = _AfterFork()
+    multiprocessing.util.register_after_fork(hook, _AfterFork.in_child)
+    try:
+        yield
+    finally:
+        del hook  # the weak registry entry goes with it
+
+
+def stop_processes(procs: list[Any], grace: float = STOP_GRACE_S) -> None:
+    """``SIGTERM`` the live processes, wait up to ``grace`` s, ``SIGKILL`` the rest; reap all.
+
+    Parameters
+    ----------
+    procs : list of multiprocessing.Process
+        Started processes (ended ones are only reaped).
+    grace : float
+        Seconds they get to end after ``SIGTERM``.
+    """
+    for p in procs:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            if p.is_alive():
+                p.terminate()
+    deadline = time.monotonic() + grace
+    for p in procs:
+        with contextlib.suppress(OSError, ValueError, AssertionError, AttributeError):
+            p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        with contextlib.suppress(OSError, ValueError, AssertionError, AttributeError):
+            if p.is_alive():
+                p.kill()
+                p.join(5.0)
+
+
+def _terminate_children() -> None:
+    """``SIGTERM`` every live :mod:`multiprocessing` child of this process (no waiting)."""
+    for p in mp.active_children():
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            p.terminate()
+
+
+@contextlib.contextmanager
+def stop_children_on_signals(note: str = "") -> Iterator[None]:
+    """Turn ``SIGINT`` / ``SIGTERM`` / ``SIGHUP`` into a prompt, clean exit of this process.
+
+    While active (main thread only; a signal whose handler is not the default one is left
+    alone), the first such signal sends ``SIGTERM`` to every :mod:`multiprocessing` child of
+    this process at once (so nothing waits for a child's current work) and raises, in the
+    main thread, ``KeyboardInterrupt`` for ``SIGINT`` (exit 130 in the command line) or
+    :class:`Terminated` (exit 128 + signal) for the others; the ``finally`` blocks then reap
+    the children.  For :class:`Terminated` one line, ``dynsurf: terminated by SIGTERM`` +
+    ``note``, goes to stderr.  A second signal while unwinding exits at once (``os._exit``;
+    the children end with this process, :func:`die_with_parent`).
+
+    Parameters
+    ----------
+    note : str
+        Appended to the one-line message, e.g. ``"; rerun the same command to resume"``.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    fired: list[int] = []
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if fired:
+            os._exit(128 + signum)
+        fired.append(signum)
+        _terminate_children()
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise Terminated(signum)
+
+    old: dict[int, Any] = {}
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is None:
+            continue
+        cur = signal.getsignal(sig)
+        default = signal.default_int_handler if name == "SIGINT" else signal.SIG_DFL
+        if cur is default:
+            old[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    except Terminated as err:
+        if fired and err.signum == fired[0]:
+            with contextlib.suppress(OSError, ValueError):
+                print(f"dynsurf: terminated by {signal.Signals(err.signum).name}{note}",
+                      file=sys.stderr, flush=True)
+        raise
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
 
 
 def _study_process(job: StudyJob, conn: Connection) -> None:
@@ -155,18 +394,44 @@ def run_studies(jobs: Mapping[str, StudyJob], progress: Progress,
         Per study, in the order of ``jobs``: its output, or a :class:`StudyFailure` (an
         exception the study raised, or its process ending without a result), each with its
         ``elapsed_s`` (from the start of all studies when they run at once).
+
+    Raises
+    ------
+    KeyboardInterrupt
+        On ``SIGINT`` (Ctrl-C).
+    Terminated
+        On ``SIGTERM`` / ``SIGHUP`` (a ``SystemExit`` with code 128 + signal).
+
+    Notes
+    -----
+    No process started here outlives the call, whatever ends it: the study processes, and
+    the processes they fork through :mod:`multiprocessing`, die with their parent
+    (:func:`die_with_parent`); an interruption stops and reaps them at once
+    (:func:`stop_children_on_signals`).
     """
+    with children_die_with_parent(), stop_children_on_signals():
+        if not concurrent or len(jobs) < 2 or not can_fork():
+            return _run_in_process(jobs, progress)
+        return _run_forked(jobs, progress)
+
+
+def _run_in_process(jobs: Mapping[str, StudyJob],
+                    progress: Progress) -> dict[str, StudyOutput | StudyFailure]:
+    results: dict[str, StudyOutput | StudyFailure] = {}
+    for name, job in jobs.items():
+        t_start = time.perf_counter()
+        try:
+            out: StudyOutput | StudyFailure = job(progress)
+        except Exception as err:  # noqa: BLE001 - report it, run the other studies
+            out = StudyFailure(name, _describe(err))
+        results[name] = replace(out, elapsed_s=time.perf_counter() - t_start)
+    return results
+
+
+def _run_forked(jobs: Mapping[str, StudyJob],
+                progress: Progress) -> dict[str, StudyOutput | StudyFailure]:
     results: dict[str, StudyOutput | StudyFailure] = {}
     t0 = time.perf_counter()
-    if not concurrent or len(jobs) < 2 or not can_fork():
-        for name, job in jobs.items():
-            t_start = time.perf_counter()
-            try:
-                out: StudyOutput | StudyFailure = job(progress)
-            except Exception as err:  # noqa: BLE001 - report it, run the other studies
-                out = StudyFailure(name, _describe(err))
-            results[name] = replace(out, elapsed_s=time.perf_counter() - t_start)
-        return results
     ctx = mp.get_context("fork")
     live: dict[str, tuple[Any, Connection]] = {}
     closed: set[str] = set()
@@ -177,9 +442,11 @@ def run_studies(jobs: Mapping[str, StudyJob], progress: Progress,
             reader, writer = ctx.Pipe(duplex=False)
             proc = ctx.Process(target=_study_process, args=(job, writer),
                                name=f"dynsurf-{name}")
-            proc.start()
-            writer.close()
             live[name] = (proc, reader)
+            try:
+                proc.start()
+            finally:
+                writer.close()
         while live:
             wait([r for n, (_, r) in live.items() if n not in closed]
                  + [p.sentinel for p, _ in live.values()])
@@ -194,14 +461,16 @@ def run_studies(jobs: Mapping[str, StudyJob], progress: Progress,
                                                      "a result")
                 if outcome is not None:
                     results[name] = replace(outcome, elapsed_s=time.perf_counter() - t0)
-                    proc.join()
+                    proc.join(EXIT_AFTER_RESULT_S)  # a process that hangs on exit is killed
+                    stop_processes([proc])
                     reader.close()
                     del live[name]
     finally:
-        for proc, reader in live.values():  # only after an interruption
-            proc.terminate()
-            proc.join()
-            reader.close()
+        # only after an interruption: stop and reap the others (never wait on their pipes)
+        stop_processes([proc for proc, _ in live.values()])
+        for _, reader in live.values():
+            with contextlib.suppress(OSError):
+                reader.close()
     return {name: results[name] for name in jobs}
 
 

@@ -6,16 +6,24 @@ so a worker needs no access to the results directory.  A Python exception inside
 caught and recorded in that run's row; a worker process that dies is replaced and its chunks
 resubmitted (``retries`` times); a chunk that still fails is left unwritten, reported, and
 computed by the next run of the same command.
+
+Chunks are taken from an iterable as they are submitted (a bounded window in flight), so a
+large sweep never holds every task at once.  The processes of the local pool die with the
+driver, however it ends (:func:`dynsurf.studies.common.die_with_parent`, their
+``initializer``), ignore Ctrl-C (the driver stops them at once, then exits) and are
+terminated when the driver leaves :func:`run_local` by an exception.  Every result names the
+code that computed it (:func:`dynsurf.sweeps.plan.code_identity`, once per worker process).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
 import os
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -23,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from dynsurf.studies.common import die_with_parent, stop_processes
+from dynsurf.sweeps import plan as _plan
 from dynsurf.sweeps.spec import SweepError
 from dynsurf.sweeps.store import SIGNAL_STATS
 
@@ -180,7 +190,23 @@ def run_chunk_task(task: ChunkTask) -> dict[str, Any]:
             for name, arr in (o.series or {}).items():
                 series[f"run{rid}.{name}"] = arr
     return {"index": task.index, "columns": cols, "series": series,
-            "wall": time.perf_counter() - t0, "pid": os.getpid()}
+            "wall": time.perf_counter() - t0, "pid": os.getpid(), "code": worker_code()}
+
+
+_WORKER_CODE: dict[int, str] = {}
+
+
+def worker_code() -> str:
+    """:func:`~dynsurf.sweeps.plan.code_identity` of this process, computed once per process.
+
+    A worker reads it when it starts (:func:`_init_worker`) or at its first chunk (Dask), so
+    it names the sources the worker imported, even if they are edited later.
+    """
+    pid = os.getpid()
+    if pid not in _WORKER_CODE:
+        _WORKER_CODE.clear()  # a forked child does not keep its parent's
+        _WORKER_CODE[pid] = _plan.code_identity()
+    return _WORKER_CODE[pid]
 
 
 def _set_threads(n: int) -> None:
@@ -192,7 +218,10 @@ def _set_threads(n: int) -> None:
         pass
 
 
-def _init_worker(threads: int) -> None:
+def _init_worker(threads: int, parent_pid: int | None = None) -> None:
+    """Initializer of a local pool's worker: die with the driver, ignore Ctrl-C, threads."""
+    die_with_parent(parent_pid)
+    worker_code()
     _set_threads(threads)
 
 
@@ -208,30 +237,70 @@ class Failure:
     message: str
 
 
-def run_serial(tasks: list[ChunkTask], on_result: OnResult) -> list[Failure]:
+class _Tasks:
+    """Chunks still to submit: those to retry first, then the rest, drawn lazily."""
+
+    def __init__(self, tasks: Iterable[ChunkTask]) -> None:
+        self._rest: Iterator[ChunkTask] = iter(tasks)
+        self._front: deque[ChunkTask] = deque()
+
+    def __bool__(self) -> bool:
+        if not self._front:
+            nxt = next(self._rest, None)
+            if nxt is None:
+                return False
+            self._front.append(nxt)
+        return True
+
+    def popleft(self) -> ChunkTask:
+        """The next chunk to submit."""
+        if not self:
+            raise IndexError("no chunk left")
+        return self._front.popleft()
+
+    def appendleft(self, task: ChunkTask) -> None:
+        """Submit ``task`` next (a retry)."""
+        self._front.appendleft(task)
+
+
+def run_serial(tasks: Iterable[ChunkTask], on_result: OnResult) -> list[Failure]:
     """Compute every chunk in this process (``--workers 0``)."""
     for t in tasks:
         on_result(run_chunk_task(t))
     return []
 
 
-def run_local(tasks: list[ChunkTask], on_result: OnResult, *, workers: int,
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Stop a pool now: terminate its workers (whatever they compute), then reap them."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for p in procs:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            p.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+    stop_processes(procs)
+
+
+def run_local(tasks: Iterable[ChunkTask], on_result: OnResult, *, workers: int,
               retries: int = 3) -> list[Failure]:
     """Compute chunks in a pool of ``workers`` processes (spawned, not forked).
 
     A pool broken by a dying worker is replaced; the chunks that were in flight are
-    resubmitted up to ``retries`` times each.
+    resubmitted up to ``retries`` times each.  At most ``2 * workers`` chunks are in flight
+    (``tasks`` is consumed as they are submitted).  Whatever leaves this function early (an
+    exception, Ctrl-C, ``SIGTERM`` turned into an exception) terminates the workers first;
+    and they die with this process even when it is killed
+    (:func:`~dynsurf.studies.common.die_with_parent`).
     """
     workers = max(1, workers)
     threads = max(1, (os.cpu_count() or 1) // workers)
     ctx = multiprocessing.get_context("spawn")
-    queue = deque(tasks)
+    queue = _Tasks(tasks)
     attempts: dict[int, int] = {}
     failures: list[Failure] = []
     window = 2 * workers
     while queue:
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                   initializer=_init_worker, initargs=(threads,))
+                                   initializer=_init_worker, initargs=(threads, os.getpid()))
         inflight: dict[Any, ChunkTask] = {}
         try:
             broken = False
@@ -278,7 +347,7 @@ def run_local(tasks: list[ChunkTask], on_result: OnResult, *, workers: int,
                         failures.append(Failure(t.index, f"worker process died "
                                                 f"{attempts[t.index]} times"))
         except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
+            _stop_pool(pool)
             raise
         pool.shutdown(wait=True, cancel_futures=True)
     return failures
@@ -293,12 +362,22 @@ def _distributed() -> Any:
     return distributed
 
 
-def run_dask(tasks: list[ChunkTask], on_result: OnResult, *, scheduler: Any, key: str,
+def _dask_window(client: Any) -> int:
+    """Chunks kept in flight on a cluster: four per worker thread, at least 64."""
+    try:
+        threads = sum(int(v) for v in client.nthreads().values())
+    except Exception:  # noqa: BLE001 - a client without nthreads(): the floor
+        threads = 0
+    return max(64, 4 * threads)
+
+
+def run_dask(tasks: Iterable[ChunkTask], on_result: OnResult, *, scheduler: Any, key: str,
              retries: int = 3) -> list[Failure]:
     """Compute chunks on a Dask cluster; ``scheduler`` is an address or a ``Client``.
 
     Dask reschedules the tasks of a worker that dies; ``retries`` covers tasks that raise.
-    Results are collected as they complete and written by the driver.
+    Results are collected as they complete and written by the driver; a bounded window of
+    chunks is in flight (:func:`_dask_window`), the next submitted as one completes.
     """
     distributed = _distributed()
     own = not isinstance(scheduler, distributed.Client)
@@ -308,9 +387,21 @@ def run_dask(tasks: list[ChunkTask], on_result: OnResult, *, scheduler: Any, key
         raise SweepError(f"--scheduler {scheduler}: cannot connect ({err})") from None
     failures: list[Failure] = []
     try:
-        futs = {client.submit(run_chunk_task, t, key=f"{key}-chunk-{t.index:05d}",
-                              retries=retries, pure=False): t for t in tasks}
-        for fut in distributed.as_completed(list(futs)):
+        rest = iter(tasks)
+        futs: dict[Any, ChunkTask] = {}
+        done = distributed.as_completed()
+
+        def submit_next() -> None:
+            t = next(rest, None)
+            if t is not None:
+                fut = client.submit(run_chunk_task, t, key=f"{key}-chunk-{t.index:05d}",
+                                    retries=retries, pure=False)
+                futs[fut] = t
+                done.add(fut)
+
+        for _ in range(_dask_window(client)):
+            submit_next()
+        for fut in done:
             t = futs.pop(fut)
             try:
                 out = fut.result()
@@ -319,6 +410,7 @@ def run_dask(tasks: list[ChunkTask], on_result: OnResult, *, scheduler: Any, key
             else:
                 on_result(out)
             fut.release()
+            submit_next()
     finally:
         if own:
             client.close()

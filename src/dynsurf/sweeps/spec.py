@@ -43,6 +43,7 @@ from dynsurf.scenarios.loader import (
     ScenarioError,
     builtin_names,
     format_validation_error,
+    get_path,
     load,
     resolve,
     scenario_dict,
@@ -462,17 +463,10 @@ def load_spec(path: str | Path, overrides: dict[str, Any] | None = None) -> Load
 
 def _get_path(data: Any, path: str) -> Any:
     """The value at a dotted path (``study.v_max_sweep``, ``controller.k[1]``), or None."""
-    node = data
-    for part in path.split("."):
-        key, *idx = part.replace("]", "").split("[")
-        if not isinstance(node, dict) or key not in node:
-            return None
-        node = node[key]
-        for i in idx:
-            if not isinstance(node, list) or not i.isdigit() or int(i) >= len(node):
-                return None
-            node = node[int(i)]
-    return node
+    try:
+        return get_path(data, path)
+    except ScenarioError:
+        return None
 
 
 def _data_root() -> Path:

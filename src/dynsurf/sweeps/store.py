@@ -7,9 +7,16 @@ Layout of a results directory::
     DIR/runs/chunk-00012.parquet   one row per run of chunk 12 (a Parquet dataset)
     DIR/series/chunk-00012.npz     kept time series (only with ``series = true``)
 
-A chunk file is written to a temporary name in the same directory and moved into place with
-:func:`os.replace`, so a file either holds a complete chunk or does not exist: resuming a sweep
-only has to list the chunk files.  ``DIR/runs`` reads as one table with
+Every file (chunks, series, the manifest, ``spec.toml``) is written through
+:mod:`dynsurf.core.atomic`: to a temporary name in the same directory, then moved into place
+with :func:`os.replace`, so a file either holds a complete chunk or does not exist: resuming a
+sweep only has to list the chunk files.  A write that fails (full disk, read-only) raises
+:class:`~dynsurf.core.atomic.OutputError`, one line naming the file; the chunks already
+written are kept and the same command resumes later.
+
+A directory whose manifest is missing or unreadable (e.g. its first write failed) but that
+holds no chunk file is treated as new; one that holds chunk files but no valid manifest is
+refused with a one-line message saying how to recover.  ``DIR/runs`` reads as one table with
 :func:`read_results`, ``pyarrow.dataset.dataset(DIR / "runs")`` or
 ``pandas.read_parquet(DIR / "runs")``.
 """
@@ -18,14 +25,15 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import re
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from dynsurf.core.atomic import OutputError, write_bytes, write_text
 from dynsurf.sweeps.spec import SweepError
 
 FORMAT = 1
@@ -53,13 +61,39 @@ def chunk_name(k: int) -> str:
     return f"chunk-{k:05d}.parquet"
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+#: Names a results directory may hold besides a valid manifest and still count as new.
+_OWN = {MANIFEST, "spec.toml", ".lock", "runs", "series", "summary"}
+
+
+def _is_debris(p: Path) -> bool:
+    """A leftover temporary file of an interrupted atomic write (``.NAME.XXXX.part``)."""
+    return p.name.startswith(".") and p.name.endswith((".part", ".tmp"))
+
+
+def _chunk_files(runs: Path) -> list[Path]:
+    """The chunk files of ``runs`` (none when the folder does not exist)."""
+    if not runs.is_dir():
+        return []
+    return sorted(f for f in runs.glob("chunk-*.parquet") if _CHUNK.match(f.name))
+
+
+def _load_manifest(path: Path) -> tuple[dict[str, Any] | None, str]:
+    """``(manifest, "")``, or ``(None, why)`` when it is missing or unreadable."""
+    try:
+        man = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None, "missing"
+    except (OSError, ValueError) as err:
+        return None, f"unreadable: {' '.join(str(err).split())}"
+    if not isinstance(man, dict) or "plan_hash" not in man:
+        return None, "unreadable: not a sweep manifest"
+    return man, ""
+
+
+def _io(what: Path, err: OSError) -> OutputError:
+    if isinstance(err, OutputError):
+        return err
+    return OutputError(f"{what}: cannot write: {err.strerror or err}")
 
 
 def _kind(values: list[Any]) -> str:
@@ -103,30 +137,55 @@ class Store:
 
     # ------------------------------------------------------------------ opening
     def open(self, plan: Any) -> None:
-        """Create or reopen the directory for ``plan``; refuse one made by another plan."""
+        """Create or reopen the directory for ``plan``; refuse one made by another plan.
+
+        Raises
+        ------
+        SweepError
+            The directory holds another sweep, foreign files, or chunk files without a valid
+            manifest (one line saying how to recover).
+        dynsurf.core.atomic.OutputError
+            The directory, its lock, ``spec.toml`` or the manifest cannot be written.
+        """
         pa = pyarrow()
         man_path = self.dir / MANIFEST
         if self.dir.exists() and not self.dir.is_dir():
             raise SweepError(f"{self.dir}: exists and is not a directory")
-        if man_path.exists():
-            try:
-                old = json.loads(man_path.read_text(encoding="utf-8"))
-            except (OSError, ValueError) as err:
-                raise SweepError(f"{man_path}: unreadable sweep manifest ({err})") from None
-            if old.get("plan_hash") != plan.hash:
-                raise SweepError(
-                    f"{self.dir}: holds another sweep ({old.get('name', '?')!r}, plan "
-                    f"{str(old.get('plan_hash', '?'))[:12]}); this spec's plan is "
-                    f"{plan.hash[:12]} (the spec or its base scenario changed): use another "
-                    f"--out or remove the directory")
-        elif self.dir.exists() and any(self.dir.iterdir()):
-            raise SweepError(f"{self.dir}: exists, is not empty and is not a sweep directory; "
-                             f"use another --out")
-        self.dir.mkdir(parents=True, exist_ok=True)
+        old: dict[str, Any] | None = None
+        if self.dir.is_dir():
+            old, why = _load_manifest(man_path)
+            if old is not None:
+                if old.get("plan_hash") != plan.hash:
+                    raise SweepError(
+                        f"{self.dir}: holds another sweep ({old.get('name', '?')!r}, plan "
+                        f"{str(old.get('plan_hash', '?'))[:12]}); this spec's plan is "
+                        f"{plan.hash[:12]} (the spec or its base scenario changed): use "
+                        f"another --out or remove the directory")
+            else:
+                chunks = _chunk_files(self.runs)
+                if chunks:
+                    raise SweepError(
+                        f"{self.dir}: holds {len(chunks)} chunk file(s) but its {MANIFEST} is "
+                        f"{why}; to recover, restore {man_path} from the sweep that made "
+                        f"them, or remove {self.runs} (its results are lost) and rerun to "
+                        f"start over, or use another --out")
+                foreign = [p.name for p in self.dir.iterdir()
+                           if p.name not in _OWN and not _is_debris(p)]
+                if foreign:
+                    raise SweepError(f"{self.dir}: exists, is not empty and is not a sweep "
+                                     f"directory; use another --out")
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise _io(self.dir, err) from None
         self._lock()
-        self.runs.mkdir(exist_ok=True)
-        for stale in self.runs.glob(".chunk-*.tmp"):
-            stale.unlink(missing_ok=True)
+        try:
+            self.runs.mkdir(exist_ok=True)
+            for stale in self.runs.iterdir():
+                if _is_debris(stale):
+                    stale.unlink(missing_ok=True)
+        except OSError as err:
+            raise _io(self.runs, err) from None
         self._kinds = param_kinds(plan.columns)
         loaded = plan.loaded
         spec = loaded.spec
@@ -143,12 +202,13 @@ class Store:
             "base": loaded.base.scenario.name, "dynsurf_version": __version__,
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
-        if man_path.exists():
-            old = json.loads(man_path.read_text(encoding="utf-8"))
+        if old is not None:
             self.manifest["created"] = old.get("created", self.manifest["created"])
-        else:
-            _atomic_bytes(self.dir / "spec.toml", loaded.text.encode())
-            _atomic_bytes(man_path, json.dumps(self.manifest, indent=2).encode())
+        else:  # spec first: a valid manifest implies a complete spec.toml beside it
+            from dynsurf.results.result import json_text
+
+            write_text(self.dir / "spec.toml", loaded.text)
+            write_text(man_path, json_text(self.manifest))
         fields = [pa.field("run_id", pa.int64()), pa.field("chunk", pa.int32())]
         fields += [pa.field(p, _pa_type(pa, self._kinds[p])) for p in plan.paths]
         fields += [pa.field(m, pa.float64()) for m in loaded.metrics]
@@ -163,7 +223,10 @@ class Store:
             import fcntl
         except ImportError:  # pragma: no cover - not on POSIX: no lock
             return
-        fh = open(self.dir / ".lock", "a+")  # noqa: SIM115 - held until close()
+        try:
+            fh = open(self.dir / ".lock", "a+")  # noqa: SIM115 - held until close()
+        except OSError as err:
+            raise _io(self.dir / ".lock", err) from None
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -219,18 +282,13 @@ class Store:
         table = pa.Table.from_pydict(cols, schema=self._schema)
         buf = io.BytesIO()
         pa.parquet.write_table(table, buf)
-        path = self.runs / chunk_name(k)
-        _atomic_bytes(path, buf.getvalue())
-        return path
+        return write_bytes(self.runs / chunk_name(k), buf.getvalue())
 
     def write_series(self, k: int, arrays: dict[str, np.ndarray]) -> Path:
         """Write the kept time series of chunk ``k`` (``.npz``, atomically)."""
-        self.series_dir.mkdir(exist_ok=True)
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
-        path = self.series_dir / f"chunk-{k:05d}.npz"
-        _atomic_bytes(path, buf.getvalue())
-        return path
+        return write_bytes(self.series_dir / f"chunk-{k:05d}.npz", buf.getvalue())
 
     def __enter__(self) -> Store:
         return self
@@ -240,18 +298,24 @@ class Store:
 
 
 def read_manifest(directory: str | Path) -> dict[str, Any]:
-    """The manifest of a results directory."""
+    """The manifest of a results directory.
+
+    Raises
+    ------
+    SweepError
+        No manifest (not a results directory) or an unreadable one (one line).
+    """
     path = Path(directory) / MANIFEST
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SweepError(f"{directory}: not a sweep results directory (no {MANIFEST})"
-                         ) from None
-    except ValueError as err:
-        raise SweepError(f"{path}: unreadable sweep manifest ({err})") from None
+    man, why = _load_manifest(path)
+    if man is None:
+        if why == "missing":
+            raise SweepError(f"{directory}: not a sweep results directory (no {MANIFEST})")
+        raise SweepError(f"{path}: {why.replace('unreadable', 'unreadable sweep manifest', 1)}")
+    return man
 
 
-def read_results(directory: str | Path, columns: list[str] | None = None) -> Any:
+def read_results(directory: str | Path, columns: list[str] | None = None, *,
+                 on_unreadable: Callable[[Path, str], None] | None = None) -> Any:
     """All finished rows of a sweep as one ``pyarrow.Table``, sorted by run id.
 
     Parameters
@@ -260,21 +324,36 @@ def read_results(directory: str | Path, columns: list[str] | None = None) -> Any
         A results directory (``--out`` of ``dynsurf sweep``).
     columns : list of str, optional
         Only these columns.
+    on_unreadable : callable, optional
+        Called as ``on_unreadable(chunk_file, one_line_reason)`` for a chunk file that
+        cannot be read (corrupt, truncated), which is then skipped; without it such a file
+        raises :class:`SweepError`.  Rerunning the sweep recomputes an unreadable chunk.
 
     Returns
     -------
     pyarrow.Table
         Call ``.to_pandas()`` on it for a DataFrame.
+
+    Raises
+    ------
+    SweepError
+        Not a results directory, no finished chunk, or an unreadable chunk file (named).
     """
     pa = pyarrow()
     man = read_manifest(directory)
-    runs = Path(directory) / "runs"
-    files = sorted(f for f in runs.glob("chunk-*.parquet") if _CHUNK.match(f.name))
     tables = []
-    for f in files:
-        t = pa.parquet.read_table(f, columns=columns)
-        meta = pa.parquet.read_schema(f).metadata or {}
-        if meta.get(b"dynsurf.plan_hash", b"").decode() != man["plan_hash"]:
+    for f in _chunk_files(Path(directory) / "runs"):
+        try:
+            meta = pa.parquet.read_schema(f).metadata or {}
+            if meta.get(b"dynsurf.plan_hash", b"").decode() != man["plan_hash"]:
+                continue
+            t = pa.parquet.read_table(f, columns=columns)
+        except (OSError, pa.ArrowException) as err:
+            why = " ".join(str(err).split())[:200] or type(err).__name__
+            if on_unreadable is None:
+                raise SweepError(f"{f}: unreadable chunk file ({why}); rerun the sweep to "
+                                 f"recompute it") from None
+            on_unreadable(f, why)
             continue
         tables.append(t.replace_schema_metadata(None))
     if not tables:

@@ -7,7 +7,12 @@ instead of being averaged in.  Every metric is "larger is worse", so *worst* is 
 
 Figures (matplotlib, written without pyplot): a metric against each numeric swept parameter
 (lines for grid axes, points for drawn parameters), a heatmap against the first two numeric
-grid axes, and a histogram for Monte-Carlo sweeps.
+grid axes, and a histogram for Monte-Carlo sweeps; each written atomically
+(:mod:`dynsurf.core.atomic`).
+
+A chunk file that cannot be read (corrupt, truncated) is skipped: the summary covers the
+other chunks (its first line says how many runs it has), :attr:`Summary.skipped` holds one
+line per skipped file, and rerunning the sweep recomputes that chunk.
 """
 
 from __future__ import annotations
@@ -21,16 +26,28 @@ from typing import Any
 
 import numpy as np
 
+from dynsurf.core.atomic import OutputError, write_with
 from dynsurf.sweeps.spec import SweepError
 from dynsurf.sweeps.store import read_manifest, read_results, signal_columns
 
 
 @dataclass
 class Summary:
-    """The printed tables and the figures written."""
+    """The printed tables and the figures written.
+
+    Attributes
+    ----------
+    text : str
+        The tables.
+    files : list of Path
+        The figures written.
+    skipped : list of str
+        One line per chunk file that could not be read and was left out of the summary.
+    """
 
     text: str
     files: list[Path] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
 
 
 def _col(table: Any, name: str) -> np.ndarray:
@@ -75,9 +92,22 @@ def summarize(directory: str | Path, metric: str | None = None, *,
     Returns
     -------
     Summary
+
+    Raises
+    ------
+    SweepError
+        Not a results directory, no readable finished chunk, or an unknown ``metric``.
+    dynsurf.core.atomic.OutputError
+        A figure could not be written (one line naming it).
     """
     man = read_manifest(directory)
-    table = read_results(directory)
+    skipped: list[str] = []
+
+    def unreadable(f: Path, why: str) -> None:
+        skipped.append(f"{f}: unreadable chunk file, left out of the summary ({why}); "
+                       f"rerun the sweep to recompute it")
+
+    table = read_results(directory, on_unreadable=unreadable)
     metrics = list(man["metrics"]) + signal_columns(man.get("signals", []))
     metric = metric or man["metrics"][0]
     if metric not in metrics:
@@ -135,7 +165,7 @@ def summarize(directory: str | Path, metric: str | None = None, *,
     if plots:
         files = _plots(Path(directory), table, man, metric, gidx, gname, groups, num_grid,
                        drawn, ok)
-    return Summary(text, files)
+    return Summary(text, files, skipped)
 
 
 def _pivot(table: Any, metric: str, gidx: dict, gname: dict, groups: list, axis: str,
@@ -163,7 +193,10 @@ def _figure(w: float = 6.0, h: float = 4.0) -> Any:
 def _plots(directory: Path, table: Any, man: dict, metric: str, gidx: dict, gname: dict,
            groups: list, num_grid: list[str], drawn: list[str], ok: np.ndarray) -> list[Path]:
     outdir = directory / "summary"
-    outdir.mkdir(exist_ok=True)
+    try:
+        outdir.mkdir(exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"{outdir}: cannot write: {err.strerror or err}") from None
     files: list[Path] = []
     y = _col(table, metric).astype(float)
     for axis in num_grid:
@@ -249,5 +282,4 @@ def _plots(directory: Path, table: Any, man: dict, metric: str, gidx: dict, gnam
 
 
 def _save(fig: Any, path: Path) -> Path:
-    fig.savefig(path, dpi=120)
-    return path
+    return write_with(path, lambda fh: fig.savefig(fh, format="png", dpi=120))
