@@ -27,6 +27,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from dynsurf.core.atomic import write_with
+
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
@@ -318,8 +320,8 @@ def save(fig: Figure, path: Path, dpi: int = DPI) -> Path:
     Released means closed, or, inside :func:`recycling` and for a figure of
     :func:`subplots`, returned to the pool: the figure must not be used after this call.
     """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    write_with(path, lambda fh: fig.savefig(fh, format="png", dpi=dpi,
+                                            pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL}))
     pooled = getattr(fig, "_dynsurf_pool", None)
     if _POOL is not None and pooled is not None:
         key, axes = pooled

@@ -26,7 +26,6 @@ Examples
 
 from __future__ import annotations
 
-import json
 import math
 import multiprocessing as mp
 import os
@@ -41,8 +40,9 @@ import numpy as np
 
 from dynsurf import metrics as M
 from dynsurf import study_plots as sp
+from dynsurf.core.atomic import write_text
 from dynsurf.engine.simulate import simulate
-from dynsurf.results.result import Result
+from dynsurf.results.result import Result, json_text
 from dynsurf.scenarios.loader import load
 from dynsurf.scenarios.schema import Scenario
 from dynsurf.studies.common import Progress, StudyOutput, can_fork
@@ -258,9 +258,7 @@ def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None) -> 
         meta["metrics"] = met
         meta["quantities"] = q
         meta["stored_every_steps"] = stored.settings["thinned_by"]
-        p = d / f"{spec.key}.json"
-        p.write_text(json.dumps(json_clean(meta), indent=2, allow_nan=False), encoding="utf-8")
-        files.append(p)
+        files.append(write_text(d / f"{spec.key}.json", json_text(meta)))
     return RunOutcome(spec=spec, horizon=sc.simulation.t_final, dt=sc.simulation.dt,
                       metrics=met, status_name=res.status.name,
                       status_message=res.status.message, ok=res.ok,
@@ -836,32 +834,9 @@ def reproduce(out: Path, progress: Progress | None = None, *, quick: bool = Fals
              f"total {time.perf_counter() - t0:.1f} s)"]
     text = "\n\n".join(parts)
     root.mkdir(parents=True, exist_ok=True)
-    cj = root / "claims.json"
-    cj.write_text(json.dumps(json_clean({"study": STUDY, "quick": quick,
-                                         "tie_tolerance": TIE_TOL, "claims": claims,
-                                         "findings": finds}), indent=2, allow_nan=False),
-                  encoding="utf-8")
-    tt = root / "tables.txt"
-    tt.write_text(text + "\n", encoding="utf-8")
+    cj = write_text(root / "claims.json", json_text({
+        "study": STUDY, "quick": quick, "tie_tolerance": TIE_TOL, "claims": claims,
+        "findings": finds}))
+    tt = write_text(root / "tables.txt", text + "\n")
     files += [cj, tt]
     return StudyOutput(rows=rows_of(outs), text=text, files=files)
-
-
-def json_clean(v: Any) -> Any:
-    """Plain JSON data: nan → null, ±inf → "inf"/"-inf", numpy scalars → Python ones."""
-    if isinstance(v, dict):
-        return {str(k): json_clean(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [json_clean(x) for x in v]
-    if isinstance(v, bool | np.bool_):
-        return bool(v)
-    if isinstance(v, int | np.integer):
-        return int(v)
-    if isinstance(v, float | np.floating):
-        f = float(v)
-        if math.isnan(f):
-            return None
-        return f if not math.isinf(f) else ("inf" if f > 0 else "-inf")
-    if isinstance(v, str) or v is None:
-        return v
-    return str(v)

@@ -30,7 +30,6 @@ Examples
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -38,9 +37,10 @@ from typing import Any
 import numpy as np
 
 from dynsurf import metrics as M
+from dynsurf.core.atomic import write_text, write_with
 from dynsurf.core.layout import ACC_MAX, BOUND_VIOLATION
 from dynsurf.engine.simulate import simulate
-from dynsurf.results.result import Result
+from dynsurf.results.result import Result, json_text
 from dynsurf.scenarios.loader import load
 from dynsurf.scenarios.schema import Scenario
 from dynsurf.studies.common import Progress, StudyOutput
@@ -176,11 +176,10 @@ def save_run(scheme: str, res: Result, runs_dir: Path) -> list[Path]:
             name = s.format(j=j) if "{j}" in s else f"{s}{j}"
             cols.append(name)
             data.append(small[name])
-    csv = runs_dir / f"{scheme}.csv"
-    np.savetxt(csv, np.column_stack(data), delimiter=",", header=",".join(cols), comments="",
-               fmt="%.9g")
-    js = runs_dir / f"{scheme}.json"
-    js.write_text(json.dumps(res.meta(), indent=2, default=str), encoding="utf-8")
+    table = np.column_stack(data)
+    csv = write_with(runs_dir / f"{scheme}.csv", lambda fh: np.savetxt(
+        fh, table, delimiter=",", header=",".join(cols), comments="", fmt="%.9g"))
+    js = write_text(runs_dir / f"{scheme}.json", json_text(res.meta()))
     return [csv, js]
 
 
@@ -305,7 +304,5 @@ def reproduce(out: Path, progress: Progress | None = None, quick: bool = False
             progress(f"{STUDY} {scheme}: {res.status.message}")
     files += figures(runs, root / "figures")
     text = table_text(rows)
-    table = root / "table.txt"
-    table.write_text(text + "\n", encoding="utf-8")
-    files.append(table)
+    files.append(write_text(root / "table.txt", text + "\n"))
     return StudyOutput(rows=rows, text=text, files=files)
