@@ -102,3 +102,11 @@ def test_full_study_outcomes(tmp_path):
     for j in (1, 2, 3):
         assert rows[("liu2016-noppc", j)]["t_first_violation"] < 1.0
     assert 2.0 < rows[("liu2016-corrected-noppc", 3)]["t_first_violation"] < 6.0
+
+
+def test_a_stop_on_an_inert_state_says_so():
+    # the printed law blows up a_{3,1} first, a state that feeds nothing with the step-1
+    # networks off: the stop must say what it is (issue 10), not pass as the loop diverging
+    res = ds.simulate(ds.scenario("liu2016/mimo3"), record=False, on_failure="ignore")
+    assert res.status.name == "diverged" and "a3_1" in res.status.where
+    assert "inert state" in res.status.message and "step-1 networks are off" in res.status.message

@@ -48,7 +48,11 @@ def pack(sc: Scenario, plant: Any = None) -> Packed:
 def _where(packed: Packed, index: float) -> str:
     i = int(index)
     if i >= 0:
-        return f"state {packed.state_names[i]!r}" if i < len(packed.state_names) else "state"
+        if i >= len(packed.state_names):
+            return "state"
+        inert = packed.extra.get("inert_states", {}).get(i)
+        name = f"state {packed.state_names[i]!r}"
+        return f"{name} ({inert})" if inert else name
     j = -1 - i
     return f"signal {packed.signal_names[j]!r}" if j < len(packed.signal_names) else "signal"
 

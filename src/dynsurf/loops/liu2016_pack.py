@@ -302,6 +302,13 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
         "bounds_M": [list(sd["bounds"]) for sd in subs],
         "nn_inputs": {f"{j + 1}_{i + 1}": nt["inputs"] for j, sd in enumerate(subs)
                       for i, nt in enumerate(sd["nets"]) if nt is not None},
+        # a_{j,1} feeds nothing while the step-1 networks are off (σ_{j,1} = s − a enters
+        # only the step-1 weight law and ȧ_{j,1} itself, eqs. 19-24): a stop on it is
+        # labelled as such (its 2r²σ rate can make explicit RK4 blow up first)
+        "inert_states": {} if c.step1_nn else {
+            states.index(f"a{j + 1}_1"): "an inert state: it feeds nothing while the step-1 "
+            "networks are off, eqs. 19-24"
+            for j in range(nsub)},
         "describe_index": describer(orders, [sd["bounds"] for sd in subs],
                                     [sd["limit"] for sd in subs]),
     }
