@@ -179,3 +179,40 @@ def test_a_signal_to_the_parent_leaves_no_process_behind(tmp_path, command, sig,
         if proc.poll() is None:
             proc.kill()
         proc.wait(30)
+
+
+ORPHAN = """
+import multiprocessing as mp, os, signal, sys, time
+from dynsurf.studies import common
+if sys.argv[1] == "watchdog":
+    common._set_parent_death_signal = lambda sig: False  # as where prctl does not exist
+
+def child():
+    common.die_with_parent()
+    time.sleep(120)
+
+if __name__ == "__main__":
+    p = mp.get_context("fork").Process(target=child)
+    p.start()
+    time.sleep(1.5)
+    os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+@pytest.mark.parametrize("how", ["prctl", "watchdog"])
+def test_a_child_dies_with_its_killed_parent(tmp_path, how):
+    script = tmp_path / "orphan.py"
+    script.write_text(ORPHAN, encoding="utf-8")
+    proc = subprocess.Popen([sys.executable, str(script), how], start_new_session=True,
+                            stdin=subprocess.DEVNULL)
+    try:
+        assert proc.wait(60) == -signal.SIGKILL
+        t0 = time.monotonic()
+        while session_processes(proc.pid) and time.monotonic() - t0 < 5:
+            time.sleep(0.05)
+        assert not session_processes(proc.pid)
+    finally:
+        _kill_session(proc.pid)
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(30)

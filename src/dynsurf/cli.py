@@ -327,8 +327,10 @@ def cmd_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> i
     jobs = {name: _reproduce_job(mod, args.out, quick) for name, mod in modules.items()}
     counter = Counter(total, stderr)
     t0 = time.perf_counter()
-    outcomes = run_studies(jobs, counter)
-    counter.close()
+    try:
+        outcomes = run_studies(jobs, counter)
+    finally:
+        counter.close()  # an interrupt's message starts on its own line
     if len(outcomes) > 1:
         each = ", ".join(f"{n} {o.elapsed_s:.1f} s" for n, o in outcomes.items())
         print(f"dynsurf: {each}; all {time.perf_counter() - t0:.1f} s", file=stderr)

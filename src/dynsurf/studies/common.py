@@ -289,11 +289,12 @@ def stop_processes(procs: list[Any], grace: float = STOP_GRACE_S) -> None:
                 p.join(5.0)
 
 
-def _terminate_children() -> None:
-    """``SIGTERM`` every live :mod:`multiprocessing` child of this process (no waiting)."""
+def _terminate_children(keep: set[int]) -> None:
+    """``SIGTERM`` the live :mod:`multiprocessing` children not in ``keep`` (no waiting)."""
     for p in mp.active_children():
-        with contextlib.suppress(OSError, ValueError, AttributeError):
-            p.terminate()
+        if p.pid not in keep:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                p.terminate()
 
 
 @contextlib.contextmanager
@@ -301,8 +302,9 @@ def stop_children_on_signals(note: str = "") -> Iterator[None]:
     """Turn ``SIGINT`` / ``SIGTERM`` / ``SIGHUP`` into a prompt, clean exit of this process.
 
     While active (main thread only; a signal whose handler is not the default one is left
-    alone), the first such signal sends ``SIGTERM`` to every :mod:`multiprocessing` child of
-    this process at once (so nothing waits for a child's current work) and raises, in the
+    alone), the first such signal sends ``SIGTERM`` at once to every :mod:`multiprocessing`
+    child started since the block began (so nothing waits for a child's current work; older
+    children, e.g. a cluster of the caller's, are left alone) and raises, in the
     main thread, ``KeyboardInterrupt`` for ``SIGINT`` (exit 130 in the command line) or
     :class:`Terminated` (exit 128 + signal) for the others; the ``finally`` blocks then reap
     the children.  For :class:`Terminated` one line, ``dynsurf: terminated by SIGTERM`` +
@@ -318,12 +320,13 @@ def stop_children_on_signals(note: str = "") -> Iterator[None]:
         yield
         return
     fired: list[int] = []
+    older = {p.pid for p in mp.active_children() if p.pid is not None}
 
     def handler(signum: int, frame: FrameType | None) -> None:
         if fired:
             os._exit(128 + signum)
         fired.append(signum)
-        _terminate_children()
+        _terminate_children(older)
         if signum == signal.SIGINT:
             raise KeyboardInterrupt
         raise Terminated(signum)

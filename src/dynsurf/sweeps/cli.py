@@ -53,6 +53,9 @@ def add_sweep_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--retries", type=int, default=3, metavar="K",
                    help="resubmissions of a chunk whose worker died (default 3)")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
+    p.add_argument("--allow-code-change", action="store_true",
+                   help="resume even though another dynsurf version (or edited sources) "
+                        "computed the finished chunks; the manifest records every code version")
     p.add_argument("--summary", metavar="DIR",
                    help="print the summary table of a results directory and write its plots")
     p.add_argument("--metric", help="metric to pivot and plot in --summary (default: first)")
@@ -140,6 +143,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
         if args.scheduler:
             client = _connect(args.scheduler)
         rep = run_sweep(loaded, args.out, workers=args.workers, scheduler=client,
+                        allow_code_change=args.allow_code_change,
                         retries=args.retries, progress=not args.no_progress)
     except (SweepError, ScenarioError) as err:
         print(f"dynsurf: error: {' '.join(str(err).split())}", file=sys.stderr)

@@ -203,7 +203,7 @@ def check_size(loaded: LoadedSpec) -> int:
     mb = nbytes / 1e6
     if mb > limit:
         raise SweepError(
-            f"{loaded.src}: the plan has {n_runs:.4g} runs and would take about {mb:,.0f} MB "
+            f"{loaded.src}: the plan has {n_runs:,} runs and would take about {mb:,.0f} MB "
             f"of memory to build (limit {limit:,.0f} MB, DYNSURF_MAX_PLAN_MB): lower n or the "
             f"grid, split the sweep into several, or raise DYNSURF_MAX_PLAN_MB")
     return n_runs
