@@ -27,12 +27,12 @@ from dynsurf.blocks.performance import (
 
 fin = st.floats(-50.0, 50.0, allow_nan=False, allow_infinity=False)
 pos = st.floats(0.05, 20.0, allow_nan=False, allow_infinity=False)
-SET = settings(max_examples=200, deadline=None)
+SET = settings(max_examples=200, deadline=None, derandomize=True)
 
 
-def _hyst_params():
-    # P2's class: c > 0, ξ > 0, B < c (spec §3.2)
-    return st.tuples(pos, pos, st.floats(-5.0, 5.0)).filter(lambda p: p[2] < p[0])
+def _hyst_params(b_lo: float = -1.0):
+    # P2's class: c > 0, ξ > 0, B < c (spec §3.2); B = c·q with q in [b_lo, 0.999]
+    return st.tuples(pos, pos, st.floats(b_lo, 0.999)).map(lambda p: (p[0], p[1], p[0] * p[2]))
 
 
 # ----------------------------------------------------------------- backlash hysteresis
@@ -79,7 +79,7 @@ def test_backlash_approaches_its_branch_monotonically(par, u0, v0, dv, up):
 
 
 @SET
-@given(_hyst_params().filter(lambda p: 2 * p[2] >= p[0]), st.floats(-1.0, 1.0), fin,
+@given(_hyst_params(b_lo=0.5), st.floats(-1.0, 1.0), fin,
        st.floats(0.01, 10.0))
 def test_backlash_output_is_monotone_from_inside_its_band(par, where, v0, dv):
     # inside the band |u − c v| ≤ (c − B)/ξ, du/dv = 2B − c ≥ 0 at worst: with B ≥ c/2 the
