@@ -14,6 +14,7 @@ _configure_cache()
 
 from dynsurf.engine.batch import BatchResult, monte_carlo, simulate_batch  # noqa: E402
 from dynsurf.engine.python_plant import PythonPlant  # noqa: E402
+from dynsurf.engine.realtime import Controller, PlantSimulator, controller  # noqa: E402
 from dynsurf.engine.simulate import simulate  # noqa: E402
 from dynsurf.plants.function import FunctionPlant, plant  # noqa: E402
 from dynsurf.results.result import Result, SimulationStopped, Status  # noqa: E402
@@ -34,7 +35,7 @@ def scenario(name: str) -> Scenario:
     return load(name)
 
 
-__all__ = ["BatchResult", "FunctionPlant", "PythonPlant", "Result", "Scenario", "ScenarioError",
-           "SimulationStopped", "Status",
-           "builtin_names", "from_dict", "load", "monte_carlo", "plant", "scenario", "simulate",
-           "simulate_batch", "with_overrides"]
+__all__ = ["BatchResult", "Controller", "FunctionPlant", "PlantSimulator", "PythonPlant",
+           "Result", "Scenario", "ScenarioError", "SimulationStopped", "Status",
+           "builtin_names", "controller", "from_dict", "load", "monte_carlo", "plant",
+           "scenario", "simulate", "simulate_batch", "with_overrides"]

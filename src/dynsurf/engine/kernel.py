@@ -78,7 +78,7 @@ def _check(a: np.ndarray, bound: float, info: np.ndarray, t: float, signals: boo
 
 # The family functions and the sample step are bound per family by loop_functions(); these
 # placeholders only give the names a module-level meaning.
-fam_init = fam_rhs = fam_control = fam_step_end = fam_signals = _sample = None
+fam_init = fam_rhs = fam_control = fam_step_end = fam_signals = _sample = _rk4 = None
 
 
 def _sample_src(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
@@ -91,6 +91,44 @@ def _sample_src(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.nd
     for j in range(ip[IP_CTRL_LO], ip[IP_CTRL_HI]):
         x[j] += ts * k1[j]
     return st
+
+
+def _rk4_src(t: float, dt: float, x: np.ndarray, m: np.ndarray, p: np.ndarray,
+             ip: np.ndarray, w: np.ndarray, kk: np.ndarray, use_held: bool,
+             info: np.ndarray) -> int:
+    """One classical RK4 step of the closed loop from ``(t, x)``; the new state in ``kk[4]``.
+
+    The engine's only fixed-step scheme, shared by the kernel and the step-by-step drivers
+    (:mod:`dynsurf.engine.realtime`).  One call site of the family's ``rhs`` serves the four
+    stages: the family code is inlined once instead of four times, which keeps the kernel
+    (and its compile time) small.  Stage s evaluates at ``t + c_s·dt`` and
+    ``x + c_s·dt·k_{s-1}``, with ``c = (0, 1/2, 1/2, 1)``.
+    """
+    nx = x.size
+    xt = kk[4]
+    st = OK
+    for s in range(4):
+        if s == 0:
+            for j in range(nx):
+                xt[j] = x[j]
+            ts_ = t
+        else:
+            h = dt if s == 3 else 0.5 * dt
+            kp = kk[s - 1]
+            for j in range(nx):
+                xt[j] = x[j] + h * kp[j]
+            ts_ = t + h
+        r = fam_rhs(ts_, xt, m, p, ip, kk[s], w, use_held, info)
+        st = r if s == 0 else max(st, r)
+    if st != OK:
+        return st
+    k1 = kk[0]
+    k2 = kk[1]
+    k3 = kk[2]
+    k4 = kk[3]
+    for j in range(nx):
+        xt[j] = x[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+    return OK
 
 
 def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray, t0: float,
@@ -146,9 +184,6 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
     sig_prev = borrowed(own_s[1])
     kk = borrowed(own_k)
     k1 = kk[0]
-    k2 = kk[1]
-    k3 = kk[2]
-    k4 = kk[3]
     xt = kk[4]
     p = borrowed(p)
     ip = borrowed(ip)
@@ -185,28 +220,10 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
             st = _sample(t, x, m, p, ip, w, k1, ts, info)
             if st != OK:
                 break
-        # classical RK4 (engine's only fixed-step scheme).  One call site of the family's
-        # rhs serves the four stages: the family code is inlined once instead of four times,
-        # which keeps the kernel (and its compile time) small.  Stage s evaluates at
-        # t + c_s·dt and x + c_s·dt·k_{s-1}, with c = (0, 1/2, 1/2, 1).
-        for s in range(4):
-            if s == 0:
-                for j in range(nx):
-                    xt[j] = x[j]
-                ts_ = t
-            else:
-                h = dt if s == 3 else 0.5 * dt
-                kp = kk[s - 1]
-                for j in range(nx):
-                    xt[j] = x[j] + h * kp[j]
-                ts_ = t + h
-            r = fam_rhs(ts_, xt, m, p, ip, kk[s], w, sampled, info)
-            st = r if s == 0 else max(st, r)
+        st = _rk4(t, dt, x, m, p, ip, w, kk, sampled, info)
         if st != OK:
             break
         t_new = t0 + (k + 1) * dt
-        for j in range(nx):
-            xt[j] = x[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
         st = _check(xt, bound, info, t_new, runtime_flag(False))
         if st != OK:
             break
@@ -259,8 +276,10 @@ def loop_functions(tag: str, fam: Any) -> tuple[Callable[..., Any], Callable[...
     """
     sample = _function(_sample_src, f"_sample_{tag}", fam_control=fam.control,
                        fam_rhs=fam.rhs)
+    rk4 = _function(_rk4_src, f"_rk4_{tag}", fam_rhs=fam.rhs)
     return _function(_run_kernel_src, f"run_kernel_{tag}", fam_init=fam.init, fam_rhs=fam.rhs,
-                     fam_step_end=fam.step_end, fam_signals=fam.signals, _sample=sample), sample
+                     fam_step_end=fam.step_end, fam_signals=fam.signals, _sample=sample,
+                     _rk4=rk4), sample
 
 
 def make_kernel(tag: str, fam: Any) -> Callable[..., int]:
@@ -270,6 +289,11 @@ def make_kernel(tag: str, fam: Any) -> Callable[..., int]:
     compiles the P2 loop.  The loop source is the single :func:`_run_kernel_src`.
     """
     py_kernel, py_sample = loop_functions(tag, fam)
-    sample = njit(cache=True, inline="always", _nrt=False)(py_sample)
-    py_kernel.__globals__["_sample"] = sample
+    py_kernel.__globals__["_sample"] = hot_helper(py_sample)
+    py_kernel.__globals__["_rk4"] = hot_helper(py_kernel.__globals__["_rk4"])
     return njit(cache=True, nogil=True)(py_kernel)
+
+
+def hot_helper(py: Callable[..., Any]) -> Any:
+    """A loop helper compiled to be inlined by numba into its caller (one copy per family)."""
+    return njit(cache=True, inline="always", _nrt=False)(py)

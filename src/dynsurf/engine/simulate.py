@@ -69,6 +69,10 @@ def status_of(packed: Packed, info: np.ndarray) -> Status:
     return Status(code=code, time=float(info[1]), where=where, value=float(info[3]))
 
 
+#: packing details that are not settings of a run (kept out of Result.settings)
+_INTERNAL_EXTRA = frozenset({"held_slots", "inert_states"})
+
+
 def _settings(sc: Scenario, packed: Packed, wall: float, engine: str) -> dict[str, Any]:
     s = sc.simulation
     out = {"solver": s.solver, "dt": s.dt, "t_final": s.t_final, "timing": s.timing,
@@ -76,7 +80,8 @@ def _settings(sc: Scenario, packed: Packed, wall: float, engine: str) -> dict[st
            "engine": engine, "wall_time_s": wall}
     if s.solver == "adaptive":
         out.update(method=s.method, rtol=s.rtol, atol=s.atol)
-    out.update({k: v for k, v in packed.extra.items() if not callable(v)})
+    out.update({k: v for k, v in packed.extra.items()
+                if not callable(v) and k not in _INTERNAL_EXTRA})
     # where every tagged or overridden value came from (files' {value, tag, note}; overrides)
     out["provenance"] = {k: dict(v) for k, v in sc.provenance.items()}
     return out

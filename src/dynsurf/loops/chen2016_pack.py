@@ -135,6 +135,7 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[Any, list[float], list[f
                   extra={"order": n, "nn_inputs": inputs, "scheme": c.scheme,
                          "lambda_used": lam, "v_max": v_max_of(sc),
                          "actuator_chain": list(chain.kinds),
+                         "held_slots": [fam.M_HELD], "control_names": ["u"],
                          "describe_index": lambda code, i: (
                              f"actuator chain ({', '.join(chain.kinds)}): an ode backlash step "
                              "beyond its stability limit")})

@@ -297,6 +297,8 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
         "eps_eta": c.eps_eta, "eta_tol": c.eta_tol, "sign_eq19": c.sign_eq19,
         "sign_eq39": c.sign_eq39, "step1_nn": c.step1_nn, "xhat1_init": c.xhat1_init,
         "actuator_chain": list(subs[0]["chain"].kinds),
+        "held_slots": [j * fam.MS + fam.M_VHELD for j in range(nsub)],
+        "control_names": [f"v{j + 1}" for j in range(nsub)],
         "hysteresis_mode": next((md for md in subs[0]["chain"].modes if md), None),
         "ode_limit": subs[0]["limit"], "orders": list(orders),
         "bounds_M": [list(sd["bounds"]) for sd in subs],
