@@ -100,3 +100,27 @@ def test_signals_are_named_and_a_failing_law_stops():
         ctl.step(ctl.Ts, [50.0, 0.0, 0.5, -0.5, 0.5, 1.0])
     with pytest.raises(RuntimeError, match="after a failed step"):
         ctl.step(2 * ctl.Ts, [1.0, -1.0, 0.5, -0.5, 0.5, 1.0])
+
+
+def test_c_entry_is_the_same_step():
+    sc = ds.scenario("chen2016/smd-case1").with_(**{
+        "simulation.timing": "sampled", "simulation.dt": 2.5e-4, "simulation.Ts": 1e-3})
+    ctl = ds.controller(sc)
+    plant = ds.PlantSimulator(sc)
+    x0 = plant.reset().copy()
+    ce = ctl.c_entry()
+    assert ce.address > 0 and "dynsurf_step" in ce.signature
+    uc = np.zeros(ce.n_controls)
+    assert ce.call(0, 0.0, x0, uc) == 0
+    u = ctl.reset(0.0, x0).copy()
+    assert uc[0] == u[0]
+    plant.sync(ctl)
+    for _ in range(200):
+        xp = plant.advance(u).copy()
+        u = ctl.step(plant.time, xp).copy()
+        assert ce.call(1, plant.time, xp, uc) == 0
+        assert uc[0] == u[0]
+    # a non-finite measurement is refused by the C entry too (code -1), nothing changed
+    before = ce.buffer.copy()
+    assert ce.call(1, plant.time + 1e-3, np.array([np.nan, 0.0]), uc) == -1
+    np.testing.assert_array_equal(ce.buffer[:-4], before[:-4])  # all but the info words

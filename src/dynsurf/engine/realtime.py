@@ -26,19 +26,23 @@ the compiled call writes into them.
 
 from __future__ import annotations
 
+import ctypes
 import functools
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
+from numba import carray, njit
 
 from dynsurf.core.helpers import borrowed
 from dynsurf.core.layout import (
     IP_CTRL_LO,
+    IP_NM,
     IP_NSIG,
     IP_NW,
+    IP_NX,
     OK,
 )
 from dynsurf.core.packing import Packed
@@ -128,6 +132,60 @@ def _drive_src(op: int, t: float, dt: float, k0: int, n_sub: int, meas: np.ndarr
     return st
 
 
+#: C signature of :meth:`Controller.c_entry`'s function (numba types in the same order)
+C_SIGNATURE = ("int64 dynsurf_step(int64 op, double t, const double *meas, double *buf, "
+               "const double *p, int64 n_p, const int64 *ip, int64 n_ip, const int64 *held, "
+               "int64 n_held, double ts, double *u)")
+
+drive = None  # bound per family
+
+
+def _c_entry_src(op, t, meas_p, buf_p, p_p, n_p, ip_p, n_ip, held_p, n_held, ts, u_p):
+    """``dynsurf_step`` (:data:`C_SIGNATURE`): one reset or step on a caller-owned buffer.
+
+    ``buf`` holds ``[x (nx) | m (nm) | w (nw) | k (5·nx) | signals (nsig) | info (4)]`` with
+    the sizes of the engine header of ``ip``; ``op`` is :data:`OP_RESET` or :data:`OP_STEP`.
+    """
+    ip = carray(ip_p, (n_ip,))
+    p = carray(p_p, (n_p,))
+    nx = ip[IP_NX]
+    nm = ip[IP_NM]
+    nw = ip[IP_NW]
+    nsig = ip[IP_NSIG]
+    nxp = ip[IP_CTRL_LO]
+    buf = carray(buf_p, (nx + nm + nw + 5 * nx + nsig + 4,))
+    o = 0
+    x = buf[o : o + nx]
+    o += nx
+    m = buf[o : o + nm]
+    o += nm
+    w = buf[o : o + nw]
+    o += nw
+    kk = buf[o : o + 5 * nx].reshape((5, nx))
+    o += 5 * nx
+    sig = buf[o : o + nsig]
+    o += nsig
+    info = buf[o : o + 4]
+    meas = carray(meas_p, (nxp,))
+    held = carray(held_p, (n_held,))
+    u = carray(u_p, (n_held,))
+    return drive(op, t, 0.0, 0, 0, meas, x, m, p, ip, w, kk, sig, ts, held, u, info)
+
+
+@functools.cache
+def _c_entry(code: int) -> Any:
+    """The C-callable entry of a family (a ``numba.cfunc``, cached on disk)."""
+    from numba import cfunc, types
+
+    tag = dispatch.tag(code)
+    f = _function(_c_entry_src, f"c_entry_{tag}", drive=_driver(code))
+    dp = types.CPointer(types.float64)
+    ipp = types.CPointer(types.int64)
+    sig = types.int64(types.int64, types.float64, dp, dp, dp, types.int64, ipp, types.int64,
+                      ipp, types.int64, types.float64, dp)
+    return cfunc(sig, cache=True, nopython=True)(f)
+
+
 @functools.cache
 def _driver(code: int) -> Any:
     """The compiled driver of a family (built once, cached on disk like the kernels)."""
@@ -208,6 +266,33 @@ def _measurement(loop: _Loop, value: Any, what: str) -> None:
         bad = int(np.flatnonzero(~np.isfinite(arr))[0])
         raise ValueError(f"{what}: {names[bad]} = {float(arr[bad])!r} is not finite")
     loop.meas[:] = arr
+
+
+@dataclass
+class CEntry:
+    """What a C caller needs to run a controller (:meth:`Controller.c_entry`)."""
+
+    address: int
+    signature: str
+    buffer: np.ndarray
+    p: np.ndarray
+    ip: np.ndarray
+    held: np.ndarray
+    Ts: float
+    n_measurements: int
+    n_controls: int
+    cfunc: Any = None
+
+    def call(self, op: int, t: float, meas: np.ndarray, u: np.ndarray) -> int:
+        """Call the C function through ctypes (tests; a C program calls the address)."""
+        c = self.cfunc.ctypes
+        dp = ctypes.POINTER(ctypes.c_double)
+        ipp = ctypes.POINTER(ctypes.c_int64)
+        meas = np.ascontiguousarray(meas, dtype=np.float64)
+        return int(c(op, float(t), meas.ctypes.data_as(dp), self.buffer.ctypes.data_as(dp),
+                     self.p.ctypes.data_as(dp), self.p.size, self.ip.ctypes.data_as(ipp),
+                     self.ip.size, self.held.ctypes.data_as(ipp), self.held.size, self.Ts,
+                     u.ctypes.data_as(dp)))
 
 
 class ControllerStopped(RuntimeError):
@@ -336,6 +421,26 @@ class Controller:
     def time(self) -> float:
         """Time of the last sample (``nan`` before :meth:`reset`)."""
         return self._loop.t
+
+    def c_entry(self) -> CEntry:
+        """The same step as a C function on a caller-owned buffer (hard real-time loops).
+
+        Returns
+        -------
+        CEntry
+            The function's address and :data:`C_SIGNATURE`, and the arrays to pass: a copy
+            of this controller's current state as ``buffer``, its parameters ``p`` and
+            layout ``ip``, the held-control slots ``held``.  The caller keeps them alive;
+            ``op = 0`` resets at ``t`` from ``meas``, ``op = 1`` steps.  The results are
+            those of :meth:`reset` / :meth:`step` to the last bit.
+        """
+        lp = self._loop
+        fn = _c_entry(int(lp.packed.ip[0]))
+        buf = np.concatenate([lp.x, lp.m, lp.w, lp.kk.ravel(), lp.sig, lp.info])
+        return CEntry(address=int(fn.address), signature=C_SIGNATURE, buffer=buf,
+                      p=lp.packed.p.copy(), ip=lp.packed.ip.copy(), held=lp.held.copy(),
+                      Ts=self.Ts, n_measurements=lp.nxp, n_controls=int(lp.held.size),
+                      cfunc=fn)
 
     def __repr__(self) -> str:
         return (f"Controller({self._loop.scenario.scenario.name!r}, Ts={self.Ts:g}, "
