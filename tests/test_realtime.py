@@ -124,3 +124,17 @@ def test_c_entry_is_the_same_step():
     before = ce.buffer.copy()
     assert ce.call(1, plant.time + 1e-3, np.array([np.nan, 0.0]), uc) == -1
     np.testing.assert_array_equal(ce.buffer[:-4], before[:-4])  # all but the info words
+
+
+def test_the_recipe_of_docs_realtime_runs():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "realtime.md").read_text(
+        encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks
+    for code in blocks:
+        scope: dict = {}
+        exec(compile(code, "docs/realtime.md", "exec"), scope)  # the documentation's own code
+        assert abs(scope["ctl"].signals["e"]) < 0.05
