@@ -127,6 +127,10 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
     >>> res.metrics()["IAE"]  # doctest: +SKIP
     """
     sc = _scenario_arg(sc)
+    if plant is not None and type(plant).__module__.split(".")[0] == "control":
+        from dynsurf.interop import from_control  # a python-control system as the plant
+
+        plant = from_control(plant, scenario=sc)
     if on_failure not in ("warn", "raise", "ignore"):
         raise ValueError(f"on_failure must be 'warn', 'raise' or 'ignore' (got {on_failure!r})")
     packed = pack(sc, plant)
