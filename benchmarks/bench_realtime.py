@@ -91,7 +91,7 @@ def c_entry_loop_ns(steps: int = 200_000) -> dict[str, float]:
             if k % 2000 == 0:  # back to the operating point
                 buf[:] = saved
             fn(1, t0 + (k % 2000 + 1) * ts, meas.ctypes, buf.ctypes, p.ctypes, p.size,
-               ip.ctypes, ip.size, held.ctypes, held.size, ts, u.ctypes)
+               ip.ctypes, ip.size, held.ctypes, held.size, ts, 1e8, u.ctypes)
         return u[0]
 
     loop(10, 0.0, ce.Ts, meas, ce.buffer, ce.p, ce.ip, ce.held, u, saved)  # compile

@@ -117,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     from dynsurf.sweeps.cli import add_sweep_parser
 
     add_sweep_parser(sub)
+    from dynsurf.tuning.cli import add_tune_parser
+
+    add_tune_parser(sub)
     return ap
 
 
@@ -422,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_list(stdout)
         if args.command == "run":
             return cmd_run(args, stdout)
-        if args.command == "sweep":
+        if args.command in ("sweep", "tune"):
             return args.func(args)
         return cmd_reproduce(args, stdout, stderr)
     except CliError as err:

@@ -47,7 +47,7 @@ from dynsurf.core.layout import (
 )
 from dynsurf.core.packing import Packed
 from dynsurf.engine import dispatch
-from dynsurf.engine.kernel import _function, hot_helper, loop_functions
+from dynsurf.engine.kernel import _check, _function, hot_helper, loop_functions
 from dynsurf.engine.simulate import pack, status_of
 from dynsurf.results.result import Status
 from dynsurf.scenarios.schema import Scenario
@@ -64,7 +64,7 @@ fam_init = fam_rhs = fam_step_end = fam_signals = _sample = _rk4 = None  # bound
 def _drive_src(op: int, t: float, dt: float, k0: int, n_sub: int, meas: np.ndarray,
                x: np.ndarray,
                m: np.ndarray, p: np.ndarray, ip: np.ndarray, w: np.ndarray, kk: np.ndarray,
-               sig: np.ndarray, ts: float, held: np.ndarray, u: np.ndarray,
+               sig: np.ndarray, ts: float, bound: float, held: np.ndarray, u: np.ndarray,
                info: np.ndarray) -> int:
     """Reset or step a controller, or advance the plant with the control held (see module).
 
@@ -98,12 +98,17 @@ def _drive_src(op: int, t: float, dt: float, k0: int, n_sub: int, meas: np.ndarr
             if st != OK:
                 return st
             xt = kk[4]
+            tk = t + (k + 1) * dt
+            st = _check(xt, bound, info, tk, False)  # the kernel's divergence checks
+            if st != OK:
+                return st
             for j in range(x.size):
                 x[j] = xt[j]
-            tk = t + (k + 1) * dt
             st = fam_step_end(tk, x, m, p, ip, w, True, info)
             if st == OK:
                 st = fam_signals(tk, x, m, p, ip, sig, w, True, info)
+            if st == OK:
+                st = _check(sig, bound, info, tk, True)
             if st != OK:
                 return st
         return st
@@ -126,7 +131,11 @@ def _drive_src(op: int, t: float, dt: float, k0: int, n_sub: int, meas: np.ndarr
         if st == OK:
             st = fam_signals(t, x, m, p, ip, sig, w, True, info)
         if st == OK:
+            st = _check(sig, bound, info, t, True)
+        if st == OK:
             st = _sample(t, x, m, p, ip, w, k1, ts, info)
+    if st == OK:
+        st = _check(x, bound, info, t, False)  # controller states after the Euler step
     for j in range(held.size):
         u[j] = m[held[j]]
     return st
@@ -135,12 +144,12 @@ def _drive_src(op: int, t: float, dt: float, k0: int, n_sub: int, meas: np.ndarr
 #: C signature of :meth:`Controller.c_entry`'s function (numba types in the same order)
 C_SIGNATURE = ("int64 dynsurf_step(int64 op, double t, const double *meas, double *buf, "
                "const double *p, int64 n_p, const int64 *ip, int64 n_ip, const int64 *held, "
-               "int64 n_held, double ts, double *u)")
+               "int64 n_held, double ts, double bound, double *u)")
 
 drive = None  # bound per family
 
 
-def _c_entry_src(op, t, meas_p, buf_p, p_p, n_p, ip_p, n_ip, held_p, n_held, ts, u_p):
+def _c_entry_src(op, t, meas_p, buf_p, p_p, n_p, ip_p, n_ip, held_p, n_held, ts, bound, u_p):
     """``dynsurf_step`` (:data:`C_SIGNATURE`): one reset or step on a caller-owned buffer.
 
     ``buf`` holds ``[x (nx) | m (nm) | w (nw) | k (5·nx) | signals (nsig) | info (4)]`` with
@@ -169,7 +178,7 @@ def _c_entry_src(op, t, meas_p, buf_p, p_p, n_p, ip_p, n_ip, held_p, n_held, ts,
     meas = carray(meas_p, (nxp,))
     held = carray(held_p, (n_held,))
     u = carray(u_p, (n_held,))
-    return drive(op, t, 0.0, 0, 0, meas, x, m, p, ip, w, kk, sig, ts, held, u, info)
+    return drive(op, t, 0.0, 0, 0, meas, x, m, p, ip, w, kk, sig, ts, bound, held, u, info)
 
 
 @functools.cache
@@ -182,7 +191,7 @@ def _c_entry(code: int) -> Any:
     dp = types.CPointer(types.float64)
     ipp = types.CPointer(types.int64)
     sig = types.int64(types.int64, types.float64, dp, dp, dp, types.int64, ipp, types.int64,
-                      ipp, types.int64, types.float64, dp)
+                      ipp, types.int64, types.float64, types.float64, dp)
     return cfunc(sig, cache=True, nopython=True)(f)
 
 
@@ -214,6 +223,7 @@ class _Loop:
         self.dt = float(s.dt)
         self.Ts = float(s.Ts) if s.timing == "sampled" and s.Ts is not None else float(s.dt)
         self.n_sub = int(round(self.Ts / self.dt))
+        self.bound = float(s.divergence_bound)
         self.x = packed.x0.copy()
         self.m = packed.m0.copy()
         self.w = np.zeros(int(ip[IP_NW]))
@@ -233,7 +243,7 @@ class _Loop:
         pk = self.packed
         return self.drive(op, t, self.dt, k0, n_sub, self.meas if meas is None else meas,
                           self.x, self.m, pk.p, pk.ip, self.w, self.kk, self.sig, self.Ts,
-                          self.held, self.u, self.info)
+                          self.bound, self.held, self.u, self.info)
 
     def fast_measurement(self, value: Any) -> np.ndarray | None:
         """``value`` itself when it is already a float64 vector of the right size."""
@@ -281,6 +291,7 @@ class CEntry:
     Ts: float
     n_measurements: int
     n_controls: int
+    bound: float = math.inf
     cfunc: Any = None
 
     def call(self, op: int, t: float, meas: np.ndarray, u: np.ndarray) -> int:
@@ -292,7 +303,7 @@ class CEntry:
         return int(c(op, float(t), meas.ctypes.data_as(dp), self.buffer.ctypes.data_as(dp),
                      self.p.ctypes.data_as(dp), self.p.size, self.ip.ctypes.data_as(ipp),
                      self.ip.size, self.held.ctypes.data_as(ipp), self.held.size, self.Ts,
-                     u.ctypes.data_as(dp)))
+                     self.bound, u.ctypes.data_as(dp)))
 
 
 class ControllerStopped(RuntimeError):
@@ -440,7 +451,7 @@ class Controller:
         return CEntry(address=int(fn.address), signature=C_SIGNATURE, buffer=buf,
                       p=lp.packed.p.copy(), ip=lp.packed.ip.copy(), held=lp.held.copy(),
                       Ts=self.Ts, n_measurements=lp.nxp, n_controls=int(lp.held.size),
-                      cfunc=fn)
+                      bound=lp.bound, cfunc=fn)
 
     def __repr__(self) -> str:
         return (f"Controller({self._loop.scenario.scenario.name!r}, Ts={self.Ts:g}, "

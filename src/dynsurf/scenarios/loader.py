@@ -16,7 +16,7 @@ from pydantic import ValidationError
 
 from dynsurf.scenarios.schema import Scenario
 
-TAGS = ("confirmed", "inferred", "unknown")
+TAGS = ("confirmed", "inferred", "unknown", "tuned", "calibrated")
 _PROV_KEYS = {"value", "tag", "note"}
 
 

@@ -1,0 +1,626 @@
+"""Robust gain tuning: differential evolution over batched closed loops, feasibility first.
+
+Every optimiser call (DE's initial population, each DE generation, each polish step) is ONE
+:func:`dynsurf.simulate_batch` of (candidates × robust draws).  Each call is stored as
+``DIR/evals/call-NNNNN.parquet`` (atomic write): a killed run replays the stored calls
+without simulating and, the optimiser being deterministic for a fixed seed, reaches the same
+answer.  See ``docs/tuning.md``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dynsurf.core.atomic import write_text, write_with
+from dynsurf.engine.batch import METRIC_NAMES, draw_overrides, simulate_batch
+from dynsurf.scenarios.loader import TAGS, get_path, scenario_dict, set_path
+from dynsurf.scenarios.schema import Scenario
+from dynsurf.tuning.spec import LoadedTune, TuneError, TuneSpec, load_tune
+
+FORMAT = 1
+MANIFEST = "tune.json"
+#: Fitness of an infeasible candidate: ``INFEASIBLE * (1 + violation)``, above every feasible
+#: objective (which are assumed below it), ordered by total violation.
+INFEASIBLE = 1e30
+
+
+def _version() -> str:
+    from dynsurf import __version__
+
+    return __version__
+
+
+# ----------------------------------------------------------------------------- scoring
+@dataclass
+class Scores:
+    """Per-candidate scores of one evaluated call."""
+
+    objective: np.ndarray
+    violation: np.ndarray
+    feasible: np.ndarray
+    fitness: np.ndarray
+    failures: np.ndarray
+
+
+def score(spec: TuneSpec, metrics: np.ndarray, codes: np.ndarray) -> Scores:
+    """Scores of candidates from their runs' metrics ``(S, D, M)`` and status codes ``(S, D)``.
+
+    The objective of a draw is ``Σ weight · metric``; it is aggregated over the draws that
+    ended ok.  The violation adds, per draw, 1 for a failed run (``no_failure``) and, per
+    metric limit, ``max(0, metric − limit) / |limit|`` (1 for a metric that is NaN).
+    """
+    col = {m: i for i, m in enumerate(METRIC_NAMES)}
+    ok = codes == 0
+    per_draw = np.zeros(codes.shape)
+    for t in spec.objective.terms:
+        per_draw = per_draw + t.weight * metrics[:, :, col[t.metric]]
+    S = codes.shape[0]
+    obj = np.full(S, math.nan)
+    for s in range(S):
+        vals = per_draw[s][ok[s] & np.isfinite(per_draw[s])]
+        if vals.size == 0:
+            continue
+        if spec.objective.aggregate == "mean":
+            obj[s] = float(np.mean(vals))
+        elif spec.objective.aggregate == "max":
+            obj[s] = float(np.max(vals))
+        else:
+            k = max(1, math.ceil((1.0 - float(spec.objective.alpha)) * vals.size - 1e-12))
+            obj[s] = float(np.mean(np.sort(vals)[::-1][:k]))
+    failures = (~ok).sum(axis=1)
+    viol = np.zeros(S)
+    if spec.constraints.no_failure:
+        viol += failures
+    for name, lim in spec.constraints.limits.items():
+        m = metrics[:, :, col[name]]
+        excess = np.where(np.isfinite(m), np.maximum(0.0, m - lim) / max(abs(lim), 1e-12), 1.0)
+        viol += excess.sum(axis=1)
+    viol = np.where(np.isfinite(obj) | (viol > 0), viol, float(codes.shape[1]))
+    feas = (viol == 0) & np.isfinite(obj)
+    fit = np.where(feas, obj, INFEASIBLE * (1.0 + viol))
+    return Scores(obj, viol, feas, fit, failures)
+
+
+# ----------------------------------------------------------------------------- store
+def _pa() -> Any:
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        raise TuneError("tuning stores its evaluations with pyarrow, which is not installed: "
+                        "pip install 'dynsurf[sweep]'") from None
+    return pa
+
+
+class Store:
+    """``DIR/evals/call-NNNNN.parquet``: one file per optimiser call, written atomically."""
+
+    def __init__(self, out: Path, loaded: LoadedTune) -> None:
+        self.out = out
+        self.dir = out / "evals"
+        man = out / MANIFEST
+        h = loaded.hash
+        if man.exists():
+            try:
+                old = json.loads(man.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                old = {}
+            if old.get("hash") not in (None, h):
+                raise TuneError(f"{out}: holds a different tuning (spec hash "
+                                f"{str(old.get('hash'))[:12]}…, this one {h[:12]}…); give "
+                                f"another --out or delete the folder")
+        write_text(man, json.dumps({"format": FORMAT, "hash": h, "name": loaded.name,
+                                    "dynsurf": _version(),
+                                    "vars": [v.path for v in loaded.spec.vars]}, indent=2))
+        if loaded.text:
+            write_text(out / "spec.toml", loaded.text)
+
+    def path(self, k: int) -> Path:
+        return self.dir / f"call-{k:05d}.parquet"
+
+    def read(self, k: int, U: np.ndarray, D: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Stored ``(metrics, codes)`` of call ``k`` if it evaluated exactly ``U``."""
+        p = self.path(k)
+        if not p.exists():
+            return None
+        pa = _pa()
+        try:
+            tab = pa.parquet.read_table(p).to_pydict()
+        except (OSError, ValueError, pa.ArrowException):
+            return None
+        S, d = U.shape
+        if len(tab.get("cand", [])) != S * D:
+            return None
+        stored = np.array([tab[f"u{j}"] for j in range(d)], dtype=float).T.reshape(S, D, d)
+        if not np.array_equal(stored[:, 0, :], U):
+            return None
+        met = np.array([tab[m] for m in METRIC_NAMES], dtype=float).T.reshape(S, D, -1)
+        codes = np.array(tab["status_code"], dtype=np.int64).reshape(S, D)
+        return met, codes
+
+    def write(self, k: int, phase: str, U: np.ndarray, values: list[dict[str, Any]],
+              met: np.ndarray, codes: np.ndarray, status: list[str]) -> None:
+        pa = _pa()
+        S, D = codes.shape
+        cols: dict[str, Any] = {"call": [k] * (S * D), "phase": [phase] * (S * D),
+                                "cand": np.repeat(np.arange(S), D).tolist(),
+                                "draw": np.tile(np.arange(D), S).tolist()}
+        for j in range(U.shape[1]):
+            cols[f"u{j}"] = np.repeat(U[:, j], D).tolist()
+        for path in (values[0] if values else {}):
+            cols[path] = [float(v[path]) for v in values for _ in range(D)]
+        flat = met.reshape(S * D, -1)
+        for i, m in enumerate(METRIC_NAMES):
+            cols[m] = flat[:, i].tolist()
+        cols["status_code"] = codes.reshape(-1).tolist()
+        cols["status"] = status
+        table = pa.table(cols)
+        write_with(self.path(k), lambda fh: pa.parquet.write_table(table, fh))
+
+
+# ----------------------------------------------------------------------------- evaluator
+@dataclass
+class Call:
+    """One optimiser call: its candidates and scores."""
+
+    index: int
+    phase: str
+    U: np.ndarray
+    values: list[dict[str, Any]]
+    scores: Scores
+    replayed: bool
+
+
+class Evaluator:
+    """Evaluates scaled candidates as one batch per call, replaying stored calls."""
+
+    def __init__(self, loaded: LoadedTune, store: Store | None, workers: int | None,
+                 draws: list[dict[str, Any]] | None = None) -> None:
+        self.loaded = loaded
+        self.spec = loaded.spec
+        self.store = store
+        self.workers = workers
+        self.draws = draws if draws is not None else robust_draws(loaded)
+        self.calls: list[Call] = []
+        self.simulated = 0
+        self.replayed = 0
+        self.sim_wall = 0.0
+
+    def values(self, u: np.ndarray) -> dict[str, Any]:
+        return {v.path: v.value(x) for v, x in zip(self.spec.vars, u, strict=True)}
+
+    def run(self, values: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, list[str]]:
+        """Simulate every candidate (a dict of values) on every draw: one batch."""
+        ovs = [{**dr, **val} for val in values for dr in self.draws]
+        t0 = time.perf_counter()
+        br = simulate_batch(self.loaded.base, ovs, workers=self.workers, on_error="record")
+        self.sim_wall += time.perf_counter() - t0
+        self.simulated += len(ovs)
+        S, D = len(values), len(self.draws)
+        met = np.array([[m.get(k, math.nan) for k in METRIC_NAMES] for m in br.metrics],
+                       dtype=float).reshape(S, D, -1)
+        codes = np.array([st.code for st in br.status], dtype=np.int64).reshape(S, D)
+        return met, codes, [st.name for st in br.status]
+
+    def __call__(self, U: np.ndarray, phase: str) -> Call:
+        U = np.ascontiguousarray(np.clip(np.asarray(U, dtype=float), 0.0, 1.0))
+        k = len(self.calls)
+        values = [self.values(u) for u in U]
+        got = self.store.read(k, U, len(self.draws)) if self.store is not None else None
+        if got is not None:
+            met, codes = got
+            self.replayed += met.shape[0] * met.shape[1]
+            replayed = True
+        else:
+            met, codes, status = self.run(values)
+            if self.store is not None:
+                self.store.write(k, phase, U, values, met, codes, status)
+            replayed = False
+        call = Call(k, phase, U, values, score(self.spec, met, codes), replayed)
+        self.calls.append(call)
+        return call
+
+
+def robust_draws(loaded: LoadedTune, n: int | None = None,
+                 seed: int | None = None) -> list[dict[str, Any]]:
+    """The override dicts of the robust set (``[{}]`` without draws)."""
+    r = loaded.spec.robust
+    if not r.draws:
+        return [{}]
+    return draw_overrides(loaded.base, {k: tuple(v) for k, v in r.draws.items()},
+                          int(r.n if n is None else n), int(r.seed if seed is None else seed))
+
+
+# ----------------------------------------------------------------------------- result
+@dataclass
+class TuneResult:
+    """Outcome of :func:`tune`.
+
+    Attributes
+    ----------
+    values : dict
+        Best value of each decision variable (path → value).
+    objective : float
+        Its aggregated objective on the robust draws.
+    violation : float
+        Its total constraint violation (0 when feasible).
+    feasible : bool
+        False when no evaluated candidate met every constraint (``values`` is then the
+        least-violating candidate, reported as infeasible).
+    start : dict
+        The starting (base scenario) values.
+    history : list of dict
+        Per optimiser call: ``call``, ``phase``, ``candidates``, best fitness/objective so
+        far and whether it is feasible.
+    evaluations : int
+        Candidates evaluated (each on every robust draw).
+    runs_simulated, runs_replayed : int
+        Runs simulated by this call, and runs read back from the store.
+    validation : dict
+        Tuned vs starting controller on fresh draws (``validation.json``).
+    out : Path or None
+    wall_s, sim_wall_s : float
+        Wall time of the call and of its ``simulate_batch`` calls.
+    objective_text : str
+        The objective, e.g. ``mean(1*IAE)``.
+    """
+
+    values: dict[str, Any]
+    objective: float
+    violation: float
+    feasible: bool
+    start: dict[str, Any]
+    history: list[dict[str, Any]]
+    evaluations: int
+    runs_simulated: int
+    runs_replayed: int
+    validation: dict[str, Any] = field(default_factory=dict)
+    out: Path | None = None
+    wall_s: float = 0.0
+    sim_wall_s: float = 0.0
+    objective_text: str = ""
+
+    def summary(self) -> str:
+        """A few lines: status, objective, values."""
+        head = (f"feasible: {self.objective_text} = {self.objective:.6g}" if self.feasible else
+                f"infeasible: no candidate met the constraints; least violation "
+                f"{self.violation:.6g} (objective {self.objective:.6g})")
+        lines = [head]
+        for p, v in self.values.items():
+            lines.append(f"  {p} = {v:.6g}   (start {self.start[p]!r})")
+        lines.append(f"{self.evaluations} candidates in {len(self.history)} calls; "
+                     f"{self.runs_simulated} runs simulated, {self.runs_replayed} replayed; "
+                     f"{self.wall_s:.1f} s")
+        return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- optimiser
+def _best(calls: list[Call]) -> tuple[int, int]:
+    bi, bj, bf = 0, 0, math.inf
+    for i, c in enumerate(calls):
+        j = int(np.argmin(c.scores.fitness))
+        if c.scores.fitness[j] < bf:
+            bi, bj, bf = i, j, float(c.scores.fitness[j])
+    return bi, bj
+
+
+def _polish(ev: Evaluator, u0: np.ndarray, f0: float) -> None:
+    """Batched compass search in the scaled box: all 2d neighbours in one call per step."""
+    o = ev.spec.optimizer
+    u, f, step = u0.copy(), f0, float(o.polish_step)
+    d = u.size
+    for _ in range(int(o.polish_maxiter)):
+        if step < o.polish_tol:
+            break
+        cands = []
+        for i in range(d):
+            for sgn in (1.0, -1.0):
+                w = u.copy()
+                w[i] = min(max(w[i] + sgn * step, 0.0), 1.0)
+                if w[i] != u[i] and not any(np.array_equal(w, c) for c in cands):
+                    cands.append(w)
+        if not cands:
+            break
+        call = ev(np.array(cands), "polish")
+        j = int(np.argmin(call.scores.fitness))
+        if call.scores.fitness[j] < f:
+            u, f = call.U[j].copy(), float(call.scores.fitness[j])
+        else:
+            step /= 2.0
+
+
+def optimise(ev: Evaluator) -> None:
+    """Differential evolution (every generation one batch), then the optional polish."""
+    from scipy.optimize import differential_evolution
+
+    o = ev.spec.optimizer
+    d = len(ev.spec.vars)
+
+    def func(x: np.ndarray) -> np.ndarray:
+        X = np.atleast_2d(np.asarray(x, dtype=float).T) if np.ndim(x) > 1 else \
+            np.asarray(x, dtype=float)[None, :]
+        return ev(X, "de").scores.fitness
+
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # 'updating' set to 'deferred'
+        differential_evolution(func, [(0.0, 1.0)] * d, popsize=o.popsize, maxiter=o.maxiter,
+                               tol=o.tol, mutation=o.mutation, recombination=o.recombination,
+                               seed=o.seed, polish=False, vectorized=True,
+                               updating="deferred", init="latinhypercube")
+    if o.polish:
+        i, j = _best(ev.calls)
+        _polish(ev, ev.calls[i].U[j], float(ev.calls[i].scores.fitness[j]))
+
+
+def _history(calls: list[Call]) -> list[dict[str, Any]]:
+    out, bf, bo, feas = [], math.inf, math.nan, False
+    for c in calls:
+        j = int(np.argmin(c.scores.fitness))
+        if c.scores.fitness[j] < bf:
+            bf, bo, feas = float(c.scores.fitness[j]), float(c.scores.objective[j]), \
+                bool(c.scores.feasible[j])
+        out.append({"call": c.index, "phase": c.phase, "candidates": int(c.U.shape[0]),
+                    "best_fitness": bf, "best_objective": bo, "best_feasible": feas,
+                    "generation_best": float(c.scores.fitness[j]), "replayed": c.replayed})
+    return out
+
+
+# ----------------------------------------------------------------------------- public
+def tune(spec: Any, out: str | Path | None = None, workers: int | None = None, *,
+         plots: bool = True) -> TuneResult:
+    """Tune the decision variables of a spec; write the outputs to ``out``.
+
+    Parameters
+    ----------
+    spec : path, shipped name, dict, TuneSpec or LoadedTune
+        The tuning spec (``docs/tuning.md``).
+    out : path, optional
+        Results folder: evaluations (resumable), ``best.toml``, ``convergence.png``,
+        ``params.png``, ``validation.txt``/``.json``, ``result.json``.  Without it nothing is
+        stored and nothing can be resumed.
+    workers : int, optional
+        Threads of each :func:`dynsurf.simulate_batch` call.
+    plots : bool
+        Write the two PNG figures (needs matplotlib).
+
+    Returns
+    -------
+    TuneResult
+    """
+    t0 = time.perf_counter()
+    loaded = load_tune(spec)
+    outp = Path(out) if out is not None else None
+    store = Store(outp, loaded) if outp is not None else None
+    ev = Evaluator(loaded, store, workers)
+    optimise(ev)
+    i, j = _best(ev.calls)
+    best = ev.calls[i]
+    sc = best.scores
+    start = loaded.start_values()
+    res = TuneResult(values=dict(best.values[j]), objective=float(sc.objective[j]),
+                     violation=float(sc.violation[j]), feasible=bool(sc.feasible[j]),
+                     start=start, history=_history(ev.calls),
+                     evaluations=sum(c.U.shape[0] for c in ev.calls),
+                     runs_simulated=ev.simulated, runs_replayed=ev.replayed, out=outp,
+                     objective_text=loaded.spec.objective.describe())
+    res.validation = validate(loaded, res.values, workers)
+    res.sim_wall_s = ev.sim_wall
+    if outp is not None:
+        write_outputs(outp, loaded, res, ev.calls, plots)
+    res.wall_s = time.perf_counter() - t0
+    return res
+
+
+def evaluate(spec: Any, scenario: Scenario | None = None, values: dict[str, Any] | None = None,
+             *, n: int | None = None, seed: int | None = None,
+             workers: int | None = None) -> dict[str, Any]:
+    """Objective, violation and feasibility of one controller on the robust draws.
+
+    ``scenario`` replaces the spec's base (e.g. ``ds.load("OUT/best.toml")``); ``values``
+    overrides decision variables; ``n``/``seed`` choose other draws (default: the tuning's).
+    """
+    loaded = load_tune(spec)
+    if scenario is not None:
+        loaded = LoadedTune(loaded.spec, loaded.src, scenario, loaded.text)
+    ev = Evaluator(loaded, None, workers, robust_draws(loaded, n, seed))
+    met, codes, _ = ev.run([dict(values or {})])
+    s = score(loaded.spec, met, codes)
+    return {"objective": float(s.objective[0]), "violation": float(s.violation[0]),
+            "feasible": bool(s.feasible[0]), "failures": int(s.failures[0]),
+            "draws": int(codes.shape[1]),
+            "metrics_mean": {m: float(np.nanmean(met[0, :, k])) if np.isfinite(
+                met[0, :, k]).any() else math.nan for k, m in enumerate(METRIC_NAMES)},
+            "metrics_max": {m: float(np.nanmax(met[0, :, k])) if np.isfinite(
+                met[0, :, k]).any() else math.nan for k, m in enumerate(METRIC_NAMES)}}
+
+
+def validate(loaded: LoadedTune, values: dict[str, Any], workers: int | None) -> dict[str, Any]:
+    """Tuned vs starting controller on fresh draws (``validation`` seed)."""
+    sp = loaded.spec
+    n, seed = sp.validation_n, sp.validation_seed
+    tuned = evaluate(loaded, values=values, n=n, seed=seed, workers=workers)
+    start = evaluate(loaded, n=n, seed=seed, workers=workers)
+    return {"objective": sp.objective.describe(), "draws": tuned["draws"], "seed": seed,
+            "tuning_seed": sp.robust.seed, "values": values,
+            "start_values": loaded.start_values(), "tuned": tuned, "start": start}
+
+
+# ----------------------------------------------------------------------------- outputs
+_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _key(k: str) -> str:
+    return k if _BARE.match(k) else json.dumps(k, ensure_ascii=False)
+
+
+def _val(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_val(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_key(k)} = {_val(x)}" for k, x in v.items()
+                                if x is not None) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def _drop_none(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _drop_none(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, list):
+        return [_drop_none(v) for v in obj]
+    return obj
+
+
+def to_toml(data: dict[str, Any], prefix: str = "") -> str:
+    """A plain mapping as TOML (tables as ``[a.b]`` sections, lists of tables inline)."""
+    lines: list[str] = []
+    subs: list[tuple[str, dict[str, Any]]] = []
+    for k, v in data.items():
+        if v is None:
+            continue
+        if isinstance(v, dict) and not ("value" in v and set(v) <= {"value", "tag", "note"}):
+            subs.append((k, v))
+        else:
+            lines.append(f"{_key(k)} = {_val(v)}")
+    text = ""
+    if prefix and (lines or not subs):
+        text += f"[{prefix}]\n"
+    text += "".join(line + "\n" for line in lines)
+    for k, v in subs:
+        name = f"{prefix}.{_key(k)}" if prefix else _key(k)
+        text += ("\n" if text else "") + to_toml(v, name)
+    return text
+
+
+def best_toml(loaded: LoadedTune, res: TuneResult) -> str:
+    """The base scenario with the tuned values as ``{value, tag = "tuned", note = "…"}``.
+
+    The other provenance tags of the base are kept (``[set]`` overrides, tagged
+    ``override`` in memory, are written as plain values).
+    """
+    data = _drop_none(scenario_dict(loaded.base))
+    for path, entry in loaded.base.provenance.items():
+        if entry.get("tag") in TAGS and path not in res.values:
+            try:
+                cur = get_path(data, path, "provenance")
+            except ValueError:
+                continue
+            set_path(data, path, {"value": cur, "tag": entry["tag"], "note": entry["note"]})
+    r = loaded.spec.robust
+    state = "feasible" if res.feasible else "INFEASIBLE (least violation " \
+        f"{res.violation:.6g})"
+    date = _dt.date.today().isoformat()
+    for path, v in res.values.items():
+        note = (f"tuned: objective {res.objective_text} = {res.objective:.6g} over "
+                f"{max(1, r.n) if r.draws else 1} draws (seed {r.seed}), {state}; was "
+                f"{res.start[path]!r}; dynsurf {_version()}, {date}")
+        set_path(data, path, {"value": v, "tag": "tuned", "note": note})
+    head = (f"# {loaded.name}: tuned by dynsurf tune ({res.objective_text} = "
+            f"{res.objective:.6g}, {'feasible' if res.feasible else 'INFEASIBLE'})\n")
+    return head + to_toml(data)
+
+
+def _validation_text(v: dict[str, Any], res: TuneResult) -> str:
+    t, s = v["tuned"], v["start"]
+    lines = [f"validation on {v['draws']} fresh draws (seed {v['seed']}; tuning seed "
+             f"{v['tuning_seed']})",
+             "" if res.feasible else "TUNING INFEASIBLE: no candidate met the constraints",
+             f"{'':22s}{'start':>14s}{'tuned':>14s}",
+             f"{v['objective']:22s}{s['objective']:14.6g}{t['objective']:14.6g}",
+             f"{'feasible':22s}{str(s['feasible']):>14s}{str(t['feasible']):>14s}",
+             f"{'violation':22s}{s['violation']:14.6g}{t['violation']:14.6g}",
+             f"{'failed draws':22s}{s['failures']:14d}{t['failures']:14d}"]
+    for m in METRIC_NAMES:
+        lines.append(f"{'mean ' + m:22s}{s['metrics_mean'][m]:14.6g}"
+                     f"{t['metrics_mean'][m]:14.6g}")
+    for m in METRIC_NAMES:
+        lines.append(f"{'max ' + m:22s}{s['metrics_max'][m]:14.6g}{t['metrics_max'][m]:14.6g}")
+    for p, x in v["values"].items():
+        lines.append(f"{p:22s}{v['start_values'][p]!r:>14}{x:14.6g}")
+    return "\n".join(line for line in lines if line != "") + "\n"
+
+
+def _plots(out: Path, loaded: LoadedTune, res: TuneResult, calls: list[Call]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    def save(fig: Any, name: str) -> None:
+        write_with(out / name, lambda fh: fig.savefig(fh, format="png", dpi=110))
+        plt.close(fig)
+
+    h = res.history
+    fig, ax = plt.subplots(figsize=(6, 4))
+    xs = [e["call"] for e in h]
+    feas = [e["best_feasible"] for e in h]
+    ys = [e["best_objective"] if e["best_feasible"] else math.nan for e in h]
+    ax.plot(xs, ys, "o-", label="best feasible objective")
+    if not all(feas):
+        ax2 = ax.twinx()
+        vs = [(e["best_fitness"] / INFEASIBLE - 1.0) if not e["best_feasible"] else math.nan
+              for e in h]
+        ax2.plot(xs, vs, "x--", color="tab:red", label="least violation (infeasible)")
+        ax2.set_ylabel("violation")
+    ax.set_xlabel("optimiser call (DE generations, then polish steps)")
+    ax.set_ylabel(res.objective_text)
+    ax.set_title(f"{loaded.name}: {'feasible' if res.feasible else 'INFEASIBLE'}")
+    ax.grid(True, alpha=0.3)
+    save(fig, "convergence.png")
+
+    vars_ = loaded.spec.vars
+    fig, axes = plt.subplots(1, len(vars_), figsize=(3.2 * len(vars_), 3.2), squeeze=False)
+    vals = [[c.values[j][v.path] for c in calls for j in range(len(c.values))] for v in vars_]
+    obj = np.concatenate([c.scores.objective for c in calls])
+    ok = np.concatenate([c.scores.feasible for c in calls])
+    for k, v in enumerate(vars_):
+        a = axes[0][k]
+        x = np.array(vals[k], dtype=float)
+        a.scatter(x[ok], obj[ok], s=6, alpha=0.5, label="feasible")
+        if (~ok).any():
+            a.scatter(x[~ok], obj[~ok], s=10, marker="x", color="tab:red", label="infeasible")
+        a.axvline(float(res.values[v.path]), color="k", lw=1)
+        a.set_xscale("log" if v.scale == "log" else "linear")
+        a.set_xlabel(v.path)
+        if k == 0:
+            a.set_ylabel(res.objective_text)
+    fig.tight_layout()
+    save(fig, "params.png")
+
+
+def write_outputs(out: Path, loaded: LoadedTune, res: TuneResult, calls: list[Call],
+                  plots: bool = True) -> None:
+    """``best.toml``, ``validation.txt/.json``, ``result.json`` and the figures."""
+    write_text(out / "best.toml", best_toml(loaded, res))
+    write_text(out / "validation.json", json.dumps(res.validation, indent=2, default=float))
+    write_text(out / "validation.txt", _validation_text(res.validation, res))
+    write_text(out / "result.json", json.dumps({
+        "name": loaded.name, "feasible": res.feasible, "objective": res.objective,
+        "objective_text": res.objective_text, "violation": res.violation,
+        "values": res.values, "start": res.start, "evaluations": res.evaluations,
+        "runs_simulated": res.runs_simulated, "runs_replayed": res.runs_replayed,
+        "history": res.history, "dynsurf": _version()}, indent=2, default=float))
+    if plots:
+        _plots(out, loaded, res, calls)
