@@ -90,4 +90,4 @@ if __name__ == "__main__":
     ap.add_argument("--seconds", type=float, default=2.0)
     args = ap.parse_args()
     for name, value in main(args.seconds).items():
-        print(f"{name} = {value:.6g}")
+        print(f"  {name} = {value:.6g}")

@@ -42,6 +42,8 @@ REQUIRED = {
     "own_plant.py": {"IAE", "ISDE", "IAV", "ISDV", "max_abs_e", "RMS_e", "max_abs_v"},
     "cross_paper.py": {"IAE", "max_abs_u", "v_time_at_limit_%", "sub1.min_margin",
                        "sub3.min_rel_margin", "sub2.max_abs_u", "sub3.max_abs_u_after_1s"},
+    "realtime_loop.py": {"samples", "overruns", "latency_median_us", "latency_p99_us",
+                         "abs_e_end"},
 }
 
 
