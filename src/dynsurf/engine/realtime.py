@@ -429,6 +429,16 @@ class Controller:
         return dict(zip(lp.packed.signal_names, lp.sig.tolist(), strict=True))
 
     @property
+    def signal_names(self) -> list[str]:
+        """Names of the entries of :attr:`signal_array`."""
+        return list(self._loop.packed.signal_names)
+
+    @property
+    def signal_array(self) -> np.ndarray:
+        """The signals of the last step as an array (a view, for loops that must not allocate)."""
+        return self._loop.sig
+
+    @property
     def time(self) -> float:
         """Time of the last sample (``nan`` before :meth:`reset`)."""
         return self._loop.t
@@ -520,9 +530,24 @@ class PlantSimulator:
 
     @property
     def signals(self) -> dict[str, float]:
-        """Signals at the end of the last advance (the plant part: ``y``, ``v``, states …)."""
+        """Signals at the end of the last advance (the plant part: ``y``, ``v``, states …).
+
+        All zero before the first :meth:`advance` (the loop's signals need the controller's
+        initial states: take them from the controller's reset), and the controller-state
+        signals are those of the states frozen at :meth:`sync`.
+        """
         lp = self._loop
         return dict(zip(lp.packed.signal_names, lp.sig.tolist(), strict=True))
+
+    @property
+    def signal_names(self) -> list[str]:
+        """Names of the entries of :attr:`signal_array`."""
+        return list(self._loop.packed.signal_names)
+
+    @property
+    def signal_array(self) -> np.ndarray:
+        """The signals of the last advance as an array (a view: no dict built per step)."""
+        return self._loop.sig
 
 
 def controller(scenario: Scenario | str) -> Controller:
