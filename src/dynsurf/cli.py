@@ -120,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     from dynsurf.tuning.cli import add_tune_parser
 
     add_tune_parser(sub)
+    from dynsurf.tuning.calibrate_cli import add_calibrate_parser
+
+    add_calibrate_parser(sub)
     return ap
 
 
@@ -425,7 +428,7 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_list(stdout)
         if args.command == "run":
             return cmd_run(args, stdout)
-        if args.command in ("sweep", "tune"):
+        if args.command in ("sweep", "tune", "calibrate"):
             return args.func(args)
         return cmd_reproduce(args, stdout, stderr)
     except CliError as err:
