@@ -16,7 +16,7 @@ RANK = {"core": 0, "_numba_cache": 0, "blocks": 1, "metrics": 1, "plants": 2,
 
 #: modules that belong to another layer than their package (the sweeps' CLI is CLI)
 MODULE_LAYER = {"dynsurf.sweeps.cli": "cli", "dynsurf.sweeps.__main__": "cli",
-                "dynsurf.tuning.cli": "cli"}
+                "dynsurf.tuning.cli": "cli", "dynsurf.tuning.calibrate_cli": "cli"}
 
 
 def _layer(module: str) -> str:

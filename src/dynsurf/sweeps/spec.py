@@ -39,6 +39,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from dynsurf.core import shipped
 from dynsurf.scenarios.loader import (
     ScenarioError,
     builtin_names,
@@ -469,24 +470,15 @@ def _get_path(data: Any, path: str) -> Any:
         return None
 
 
-def _data_root() -> Path:
-    from importlib import resources
-
-    return Path(str(resources.files("dynsurf.sweeps") / "data"))
-
-
 def shipped_specs() -> list[str]:
     """Names of the sweep files shipped with dynsurf."""
-    return sorted(p.stem for p in _data_root().glob("*.toml"))
+    return shipped.names("dynsurf.sweeps")
 
 
 def resolve_spec(path: str | Path) -> Path:
-    """A file path, or the name of a shipped sweep (``chen2016-table3``)."""
-    p = Path(path)
-    if p.exists():
-        return p
-    cand = _data_root() / f"{Path(str(path)).stem}.toml"
-    if p.suffix in ("", ".toml") and len(p.parts) == 1 and cand.exists():
-        return cand
-    raise SweepError(f"{path}: no such sweep file or shipped sweep "
-                     f"(shipped: {', '.join(shipped_specs())})")
+    """A file path, or the name of a shipped file."""
+    found = shipped.find(path, "dynsurf.sweeps")
+    if found is None:
+        raise SweepError(f"{path}: no such sweep file or shipped sweep "
+                    f"(shipped: {', '.join(shipped_specs())})")
+    return found

@@ -52,6 +52,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from dynsurf.core import shipped
 from dynsurf.engine.batch import DISTRIBUTIONS, METRIC_NAMES, draw_overrides
 from dynsurf.scenarios.loader import (
     ScenarioError,
@@ -312,27 +313,18 @@ def _inner(err: ScenarioError) -> str:
     return str(err).split(": field ", 1)[-1]
 
 
-def _data_root() -> Path:
-    from importlib import resources
-
-    return Path(str(resources.files("dynsurf.tuning") / "data"))
-
-
 def shipped_specs() -> list[str]:
     """Names of the tuning files shipped with dynsurf."""
-    return sorted(p.stem for p in _data_root().glob("*.toml"))
+    return shipped.names("dynsurf.tuning")
 
 
 def resolve_spec(path: str | Path) -> Path:
-    """A file path, or the name of a shipped tuning file (``chen2016-smd-s1``)."""
-    p = Path(path)
-    if p.exists():
-        return p
-    cand = _data_root() / f"{Path(str(path)).stem}.toml"
-    if p.suffix in ("", ".toml") and len(p.parts) == 1 and cand.exists():
-        return cand
-    raise TuneError(f"{path}: no such tuning file or shipped spec "
+    """A file path, or the name of a shipped file."""
+    found = shipped.find(path, "dynsurf.tuning")
+    if found is None:
+        raise TuneError(f"{path}: no such tuning file or shipped spec "
                     f"(shipped: {', '.join(shipped_specs())})")
+    return found
 
 
 def load_tune(spec: str | Path | dict[str, Any] | TuneSpec | LoadedTune,
