@@ -172,33 +172,35 @@ def _wrap(f: Callable[..., Any], z: Callable[..., Any] | None, nx: int, npar: in
     from numba import carray, cfunc, njit
 
     fj = f if hasattr(f, "py_func") else njit(f)
-    zj = None if z is None else (z if hasattr(z, "py_func") else njit(z))
+    if z is None:
+        zj = _z_is_x(njit)
+    else:
+        zj = z if hasattr(z, "py_func") else njit(z)
     npar = max(npar, 1)
 
-    if zj is None:
-        @cfunc(PLANT_SIGNATURE, error_model="numpy")
-        def wrapper(what, t, xp, up, pp, outp):  # pragma: no cover - compiled
-            x = carray(xp, (nx,))
-            u = carray(up, (1,))
-            p = carray(pp, (npar,))
-            out = carray(outp, (nx,))
-            if what == DERIV:
-                fj(t, x, u, p, out)
-            elif what == CANON:
-                for i in range(nx):
-                    out[i] = x[i]
-    else:
-        @cfunc(PLANT_SIGNATURE, error_model="numpy")
-        def wrapper(what, t, xp, up, pp, outp):  # pragma: no cover - compiled
-            x = carray(xp, (nx,))
-            u = carray(up, (1,))
-            p = carray(pp, (npar,))
-            out = carray(outp, (nx,))
-            if what == DERIV:
-                fj(t, x, u, p, out)
-            elif what == CANON:
-                zj(t, x, p, out)
+    @cfunc(PLANT_SIGNATURE, error_model="numpy")
+    def wrapper(what, t, xp, up, pp, outp):  # pragma: no cover - compiled
+        x = carray(xp, (nx,))
+        u = carray(up, (1,))
+        p = carray(pp, (npar,))
+        out = carray(outp, (nx,))
+        if what == DERIV:
+            fj(t, x, u, p, out)
+        elif what == CANON:
+            zj(t, x, p, out)
+
     return wrapper
+
+
+def _z_is_x(njit: Any) -> Any:
+    """``z = x`` (the chain form, after :meth:`FunctionPlant._check_chain_form`)."""
+
+    @njit
+    def z_is_x(t, x, p, out):  # pragma: no cover - compiled
+        for i in range(out.size):
+            out[i] = x[i]
+
+    return z_is_x
 
 
 def plant(*, states: Sequence[str], inputs: Sequence[str], outputs: Sequence[str],
