@@ -67,3 +67,45 @@ def p1_dict(**overrides: Any) -> dict[str, Any]:
 @pytest.fixture
 def p1():
     return p1_dict
+
+
+#: The sweep/CLI tests' base scenario as TOML: the canonical linear plant of BASE_P1 as an
+#: expression plant, x0 = (0.1, 0).  ``linear_base_toml(t_final)`` fills in the horizon.
+_LINEAR_BASE_TOML = """
+[scenario]
+name = "test/linear"
+[simulation]
+t_final = {t_final}
+dt = 1e-3
+[plant]
+type = "expr"
+states = ["x1", "x2"]
+inputs = ["v"]
+outputs = ["x1"]
+f = ["x2", "-a1*x1 - a2*x2 + b*v"]
+x0 = [0.1, 0.0]
+[plant.params]
+a1 = 1.0
+a2 = 0.0
+b = 1.0
+[actuator]
+type = "none"
+[reference]
+type = "sinusoids"
+terms = [{ amplitude = 0.5, omega = 2.0 }]
+[controller]
+type = "chen2016"
+k = [4.0, 4.0]
+lambda = 1.0
+tau = [0.05]
+delta = 0.5
+sigma = 0.01
+Gamma = 5.0
+varpi = 1.0
+r = [1.0, 5.0, 5.0, -0.1]
+"""
+
+
+def linear_base_toml(t_final: float = 2.0) -> str:
+    """:data:`_LINEAR_BASE_TOML` with the horizon ``t_final``."""
+    return _LINEAR_BASE_TOML.replace("{t_final}", repr(float(t_final)))

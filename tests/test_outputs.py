@@ -21,6 +21,7 @@ from typing import Any
 import pytest
 
 import dynsurf as ds
+from conftest import linear_base_toml
 from dynsurf import cli
 from dynsurf.core.atomic import OutputError
 
@@ -237,39 +238,7 @@ def test_read_only_out_exits_5(tmp_path, capsys):
 
 
 # ----------------------------------------------------------------------------- sweeps
-BASE = """
-[scenario]
-name = "test/linear"
-[simulation]
-t_final = 0.2
-dt = 1e-3
-[plant]
-type = "expr"
-states = ["x1", "x2"]
-inputs = ["v"]
-outputs = ["x1"]
-f = ["x2", "-a1*x1 - a2*x2 + b*v"]
-x0 = [0.1, 0.0]
-[plant.params]
-a1 = 1.0
-a2 = 0.0
-b = 1.0
-[actuator]
-type = "none"
-[reference]
-type = "sinusoids"
-terms = [{ amplitude = 0.5, omega = 2.0 }]
-[controller]
-type = "chen2016"
-k = [4.0, 4.0]
-lambda = 1.0
-tau = [0.05]
-delta = 0.5
-sigma = 0.01
-Gamma = 5.0
-varpi = 1.0
-r = [1.0, 5.0, 5.0, -0.1]
-"""
+BASE = linear_base_toml(0.2)
 
 OK_SWEEP = """
 name = "ok4"

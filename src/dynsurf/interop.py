@@ -145,7 +145,7 @@ def _plant_system(sc: Scenario, actuator: bool, name: str | None) -> Any:
     if chain is not None:
         from dynsurf.engine.simulate import pack
 
-        inputs = list(pack(sc).extra["control_names"])
+        inputs = list(pack(sc).control_names)
     else:
         inputs = list(plant.inputs)
     # outputs: every state (what the controller measures), and y when it is not a state

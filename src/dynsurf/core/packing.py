@@ -54,6 +54,13 @@ class Packed:
     functions : dict
         ``ip`` slot → compiled function (``.address``) the loop calls by address; the
         address is written again before every kernel call (it differs between processes).
+    held_slots : list of int
+        Step-memory slots of the held control, one per plant input (sampled timing and the
+        step-by-step drivers read and write the control there).
+    control_names : list of str
+        Names of those controls (``u``; ``v1 … vm``).
+    inert_states : dict
+        State index → why that state feeds nothing into the loop (a stop on it says so).
     """
 
     p: np.ndarray
@@ -65,6 +72,9 @@ class Packed:
     metric_signals: list[str]
     has_memory: bool = False
     functions: dict[int, Any] = field(default_factory=dict)
+    held_slots: list[int] = field(default_factory=list)
+    control_names: list[str] = field(default_factory=list)
+    inert_states: dict[int, str] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property

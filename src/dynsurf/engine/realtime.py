@@ -229,7 +229,7 @@ class _Loop:
         self.w = np.zeros(int(ip[IP_NW]))
         self.kk = np.zeros((5, self.nx))
         self.sig = np.zeros(int(ip[IP_NSIG]))
-        self.held = np.asarray(packed.extra["held_slots"], dtype=np.int64)
+        self.held = np.asarray(packed.held_slots, dtype=np.int64)
         self.u = np.zeros(self.held.size)
         self.info = np.zeros(4)
         self.meas = np.zeros(self.nxp)
@@ -334,7 +334,7 @@ class Controller:
         self._loop = _Loop(sc, pack(sc))
         self.Ts = self._loop.Ts
         self.measurement_names = list(self._loop.packed.state_names[: self._loop.nxp])
-        self.control_names = list(self._loop.packed.extra["control_names"])
+        self.control_names = list(self._loop.packed.control_names)
         self._ready = False
 
     # ----------------------------------------------------------------- stepping
@@ -480,7 +480,7 @@ class PlantSimulator:
         lp = self._loop
         self.Ts = lp.Ts
         self.state_names = list(lp.packed.state_names[: lp.nxp])
-        self.control_names = list(lp.packed.extra["control_names"])
+        self.control_names = list(lp.packed.control_names)
         self.reset()
 
     def reset(self, t0: float = 0.0, x0: Sequence[float] | None = None) -> np.ndarray:

@@ -50,7 +50,7 @@ def _where(packed: Packed, index: float) -> str:
     if i >= 0:
         if i >= len(packed.state_names):
             return "state"
-        inert = packed.extra.get("inert_states", {}).get(i)
+        inert = packed.inert_states.get(i)
         name = f"state {packed.state_names[i]!r}"
         return f"{name} ({inert})" if inert else name
     j = -1 - i
@@ -69,10 +69,6 @@ def status_of(packed: Packed, info: np.ndarray) -> Status:
     return Status(code=code, time=float(info[1]), where=where, value=float(info[3]))
 
 
-#: packing details that are not settings of a run (kept out of Result.settings)
-_INTERNAL_EXTRA = frozenset({"held_slots", "inert_states"})
-
-
 def _settings(sc: Scenario, packed: Packed, wall: float, engine: str) -> dict[str, Any]:
     s = sc.simulation
     out = {"solver": s.solver, "dt": s.dt, "t_final": s.t_final, "timing": s.timing,
@@ -80,8 +76,7 @@ def _settings(sc: Scenario, packed: Packed, wall: float, engine: str) -> dict[st
            "engine": engine, "wall_time_s": wall}
     if s.solver == "adaptive":
         out.update(method=s.method, rtol=s.rtol, atol=s.atol)
-    out.update({k: v for k, v in packed.extra.items()
-                if not callable(v) and k not in _INTERNAL_EXTRA})
+    out.update({k: v for k, v in packed.extra.items() if not callable(v)})
     # where every tagged or overridden value came from (files' {value, tag, note}; overrides)
     out["provenance"] = {k: dict(v) for k, v in sc.provenance.items()}
     return out

@@ -127,7 +127,8 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[Any, list[float], list[f
               + [f"W{k + 1}" for k in range(q)] + ["eps_hat"])
     m0 = np.concatenate([[0.0, 0.0], np.asarray(chain.mem0, dtype=float)])
     return Packed(p=pb.array(), ip=ip, x0=x0, m0=m0, state_names=states,
-                  has_memory=chain.mem_size > 0,
+                  has_memory=chain.mem_size > 0, held_slots=[fam.M_HELD],
+                  control_names=["u"],
                   functions={slot: fn for slot, fn in ((IP_PLANT_FN, plant_fn),
                                                         (fam.I_REF_FN, ref.function))
                              if hasattr(fn, "address")},
@@ -135,7 +136,6 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[Any, list[float], list[f
                   extra={"order": n, "nn_inputs": inputs, "scheme": c.scheme,
                          "lambda_used": lam, "v_max": v_max_of(sc),
                          "actuator_chain": list(chain.kinds),
-                         "held_slots": [fam.M_HELD], "control_names": ["u"],
                          "describe_index": lambda code, i: (
                              f"actuator chain ({', '.join(chain.kinds)}): an ode backlash step "
                              "beyond its stability limit")})
