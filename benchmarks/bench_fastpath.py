@@ -51,12 +51,12 @@ import numpy as np
 
 import dynsurf as ds
 from dynsurf import metrics as M
-from dynsurf.blocks.actuators import actuator_eval
+from dynsurf.blocks.actuators import saturation
 from dynsurf.blocks.controller_chen2016 import isdsc_law
-from dynsurf.blocks.plants import plant_deriv
 from dynsurf.blocks.references import reference_eval
+from dynsurf.core.fnptr import DERIV
 from dynsurf.core.helpers import borrowed
-from dynsurf.core.layout import IP_NW
+from dynsurf.core.layout import IP_NW, IP_PLANT_FN
 from dynsurf.engine.simulate import pack
 from dynsurf.loops import chen2016 as chen
 
@@ -149,9 +149,8 @@ class Loop:
         self.pp = p[ip[chen.I_PLANT_OFF]: ip[chen.I_PLANT_OFF] + ip[chen.I_PLANT_LEN]].copy()
         self.cp = p[ip[chen.I_CP_OFF]: ip[chen.I_CP_OFF] + ip[chen.I_CP_LEN]].copy()
         self.codes = ip[chen.I_CODES: chen.I_CODES + ip[chen.I_Q]].copy()
-        self.plant_kind = int(ip[chen.I_PLANT_KIND])
-        self.act_kind = int(ip[chen.I_ACT_KIND])
-        self.v_max = float(p[ip[chen.I_ACT_OFF]])
+        self.plant_fn = pk.functions[IP_PLANT_FN]  # the compiled plant (by address)
+        self.v_max = float(sc.actuator.v_max)  # P1's hard saturation (eq. 2)
         self.use_nn = bool(ip[chen.I_USE_NN])
         self.robust = bool(ip[chen.I_ROBUST])
         self.sc = sc
@@ -181,9 +180,11 @@ def smd_s1_rhs(sc: ds.Scenario) -> Callable[[float, np.ndarray], list[float]]:
     (eqs. 21-26, 45-46), sigmoid basis (eq. 20).
     """
     pl, c, ref = sc.plant, sc.controller, sc.reference
-    assert pl.type == "spring_mass_damper" and c.scheme == "S1" and len(ref.terms) == 1
+    assert pl.type == "expr" and c.scheme == "S1" and len(ref.terms) == 1
     assert sc.nn_inputs() == ["z1", "z2"] and sc.actuator.type == "saturation"
-    m, cd, k, ea, ew = pl.m, pl.c, pl.k, pl.disturbance_amplitude, pl.disturbance_omega
+    assert pl.f == ["x2", "(-k*x1 - c*x2 + v)/m + E_amp*sin(E_omega*t)"]  # written out below
+    prm = pl.params
+    m, cd, k, ea, ew = prm["m"], prm["c"], prm["k"], prm["E_amp"], prm["E_omega"]
     lam, delta, sig, gam, varpi = c.lambda_, c.delta, c.sigma, c.Gamma, c.varpi
     r1, r2, r3, r4 = c.r
     k1, k2 = c.k
@@ -238,7 +239,6 @@ def control_system(loop: Loop) -> Any:
     dxc = np.zeros(nxc)
     aux = np.zeros(3 * n + 1)
     phi = np.zeros(loop.codes.size)
-    dxp = np.zeros(n)
     calls = {"n": 0}
 
     def law(t: float, xc: np.ndarray, u: np.ndarray) -> float:
@@ -253,11 +253,10 @@ def control_system(loop: Loop) -> Any:
         return dxc.copy()
 
     def ctrl_output(t: float, xc: np.ndarray, u: np.ndarray, params: Any) -> np.ndarray:
-        return np.array([actuator_eval(loop.act_kind, law(t, xc, u), loop.v_max)])
+        return np.array([saturation(law(t, xc, u), loop.v_max)])
 
     def plant_update(t: float, x: np.ndarray, u: np.ndarray, params: Any) -> np.ndarray:
-        plant_deriv(loop.plant_kind, t, np.ascontiguousarray(x), float(u[0]), loop.pp, dxp)
-        return dxp.copy()
+        return loop.plant_fn.evaluate(DERIV, t, x, u, loop.pp, 2)
 
     plant = ct.nlsys(plant_update, lambda t, x, u, params: x, inputs=["v"],
                      outputs=["x1", "x2"], states=["x1", "x2"], name="plant")
@@ -380,7 +379,8 @@ def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- B2
 def b2(n: int, repeats: int, workers: int | None) -> dict[str, Any]:
     base = b1_scenario()
-    draws = {p: ("rel_uniform", -0.3, 0.3) for p in ("plant.m", "plant.c", "plant.k")}
+    draws = {p: ("rel_uniform", -0.3, 0.3)
+             for p in ("plant.params.m", "plant.params.c", "plant.params.k")}
     ds.monte_carlo(base, draws, n=4, seed=0, workers=workers)  # compile/load outside timing
     walls, kernels, cpus = [], [], []
     last = None

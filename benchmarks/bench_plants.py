@@ -9,7 +9,7 @@ Usage (from the repository root, numba caches warm for the per-run part)::
 thread-CPU time of one ``ds.simulate`` call (median and min over the repetitions, with the
 1-minute load average).  To compare with an older checkout (the built-in compiled plant of
 issue 4), run the same command with ``PYTHONPATH=<old checkout>/src``; that checkout's
-scenario uses ``plant.m`` paths and the same numbers.
+scenario is the built-in spring–mass–damper kind with the same numbers.
 
 ``first-result``: the time from a fresh interpreter's ``import dynsurf`` to the first result
 of an expression plant never seen before (a new coefficient makes new expressions, so its
