@@ -1,6 +1,7 @@
 """Static actuator nonlinearities of P1: hard saturation and its smooth tanh model.
 
-The hysteresis of P2 lives in :mod:`dynsurf.blocks.hysteresis` (it has memory).
+The hysteresis of P2 lives in :mod:`dynsurf.blocks.hysteresis` (it has memory); the
+actuator chain of every closed loop (:mod:`dynsurf.blocks.actuator_chain`) calls these.
 """
 
 from __future__ import annotations
@@ -8,10 +9,6 @@ from __future__ import annotations
 import math
 
 from dynsurf.core.hot import njit_norc
-
-NONE = 0
-SATURATION = 1
-SMOOTH_SATURATION = 2
 
 #: ``1 − tanh(1)``, the factor of the model-error bound ``D`` (P1 eq. 15).
 ONE_MINUS_TANH1 = 1.0 - math.tanh(1.0)
@@ -40,13 +37,3 @@ def smooth_saturation(u: float, v_max: float) -> float:
 def saturation_model_bound(v_max: float) -> float:
     """Bound ``D = v_max(1 − tanh 1)`` of ``|sat(u) − g(u)|`` (P1 eqs. 14–15)."""
     return v_max * ONE_MINUS_TANH1
-
-
-@njit_norc
-def actuator_eval(kind: int, u: float, v_max: float) -> float:
-    """Apply the static actuator ``kind`` to the controller output ``u``."""
-    if kind == SATURATION:
-        return saturation(u, v_max)
-    if kind == SMOOTH_SATURATION:
-        return smooth_saturation(u, v_max)
-    return u
