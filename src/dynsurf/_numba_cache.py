@@ -5,7 +5,8 @@ Why a keyed directory
 numba invalidates a cached function only when *its own* file changes, not when a compiled
 function it calls (in another file) changes, so an edited block could silently keep running
 its old machine code inside a cached kernel.  Keying the cache directory by the hash of every
-source file of the package makes any edit start a fresh cache.
+source file in the compiled parts of the package (:data:`COMPILED_PARTS`: core, blocks, loops,
+engine, plants, metrics) makes any edit there start a fresh cache.
 
 Where (:func:`cache_location`, resolved once per process)
 ---------------------------------------------------------
@@ -113,13 +114,33 @@ class CacheLocation:
     note: str = ""
 
 
-def source_hash() -> str:
-    """Short SHA-256 of the package's ``.py`` files (paths and contents)."""
+#: Parts of the package whose code numba compiles (or whose constants compiled code
+#: freezes): the cache key hashes these only, so an edit to the CLI, the reports, the
+#: sweeps or the scenario loader does not recompile the kernels.
+COMPILED_PARTS = ("core", "blocks", "loops", "engine", "plants", "metrics.py",
+                  "_numba_cache.py")
+
+
+def _hash_files(paths: list[Path]) -> str:
     h = hashlib.sha256()
-    for path in sorted(_PKG.rglob("*.py")):
+    for path in sorted(paths):
         h.update(str(path.relative_to(_PKG)).encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]
+
+
+def source_hash() -> str:
+    """Short SHA-256 of the package's ``.py`` files (paths and contents): the code identity."""
+    return _hash_files(list(_PKG.rglob("*.py")))
+
+
+def compiled_source_hash() -> str:
+    """Short SHA-256 of the :data:`COMPILED_PARTS` ``.py`` files: the cache directory's key."""
+    files: list[Path] = []
+    for part in COMPILED_PARTS:
+        p = _PKG / part
+        files.extend(p.rglob("*.py") if p.is_dir() else [p])
+    return _hash_files(files)
 
 
 def _warn_once(tag: str, message: str) -> None:
@@ -210,7 +231,7 @@ def _seed(src: Path, dst: Path) -> bool:
 
 def _resolve() -> CacheLocation:
     base = _preferred_base()
-    preferred = base / source_hash()
+    preferred = base / compiled_source_hash()
     if _writable(preferred):
         _touch_and_prune(base, preferred)
         return CacheLocation(preferred, True, preferred)
