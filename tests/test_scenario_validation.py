@@ -176,3 +176,85 @@ def test_a_parameter_that_makes_the_input_gain_singular_is_refused(m, what):
     sc = ds.scenario("chen2016/smd-case1")
     with pytest.raises(ds.ScenarioError, match=rf"field plant\.params\.m: .*1/m is {what}"):
         sc.with_(**{"plant.params.m": m})
+
+
+# ------------------------------------------------------------------ all errors, did you mean
+def test_a_file_with_several_errors_reports_all_of_them(tmp_path):
+    text = (BASE_TOML.replace("dt = 1e-3", "dt = -1e-3\nsolver = \"euler\"")
+            .replace("v_max = 14.0", "v_max = \"abc\"")
+            .replace("Gamma = 5.0", "Gama = 5.0")
+            .replace("tau = [0.01]", "tau = [0.0]"))
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ds.ScenarioError) as info:
+        load(path)
+    msg = str(info.value)
+    assert "\n" not in msg and "more]" not in msg, msg
+    assert msg.startswith(f"{path}: 6 errors: "), msg
+    for part in ("field simulation.dt: Input should be greater than 0",
+                 "field simulation.solver: Input should be 'rk4' or 'adaptive'",
+                 "field actuator.v_max: Input should be a valid number",
+                 "field controller.tau[0]: Input should be greater than 0",
+                 "field controller.Gamma: missing required key",
+                 "field controller.Gama: unknown key (did you mean 'Gamma'?"):
+        assert part in msg, (part, msg)
+    # in file order
+    assert msg.index("simulation.dt") < msg.index("actuator.v_max") < msg.index("controller")
+
+
+def test_the_errors_are_also_available_one_by_one(tmp_path):
+    from pydantic import ValidationError
+
+    from dynsurf.scenarios.loader import validation_errors
+    from dynsurf.scenarios.schema import Simulation
+
+    with pytest.raises(ValidationError) as info:
+        Simulation.model_validate({"t_final": -1.0, "dt": "x", "record_every": 0})
+    fields = [f for f, _ in validation_errors(info.value)]
+    assert fields == ["t_final", "dt", "record_every"]
+
+
+@pytest.mark.parametrize(("old", "new", "field", "meant"), [
+    ("Gamma = 5.0", "gamma = 5.0", "controller.gamma", "Gamma"),
+    ("varpi = 1.0", "varphi = 1.0", "controller.varphi", "varpi"),
+    ("x0 = [0.0, 0.0]", "x_0 = [0.0, 0.0]", "plant.x_0", "x0"),
+    ("[simulation]", "[simulaton]", "simulaton", "simulation"),
+    ("terms = [{ amplitude = 1.0, omega = 1.0 }]", "terms = [{ amplitud = 1.0, omega = 1.0 }]",
+     "reference.terms[0].amplitud", "amplitude"),
+])
+def test_a_misspelt_key_suggests_the_right_one(tmp_path, old, new, field, meant):
+    path = tmp_path / "bad.toml"
+    path.write_text(BASE_TOML.replace(old, new, 1))
+    with pytest.raises(ds.ScenarioError) as info:
+        load(path)
+    msg = str(info.value)
+    assert f"field {field}: unknown key (did you mean {meant!r}? allowed: " in msg, msg
+
+
+def test_a_misspelt_value_of_a_choice_suggests_the_right_one(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(BASE_TOML.replace('type = "saturation"', 'type = "saturaton"', 1))
+    with pytest.raises(ds.ScenarioError, match=r"field actuator: .*'saturaton'.*"
+                       r"\(did you mean 'saturation'\?\)"):
+        load(path)
+    path.write_text(BASE_TOML.replace("dt = 1e-3", "dt = 1e-3\nsolver = \"rk\"", 1))
+    with pytest.raises(ds.ScenarioError, match=r"simulation.solver: .*did you mean 'rk4'"):
+        load(path)
+
+
+def test_a_misspelt_override_path_suggests_the_right_one():
+    sc = ds.from_dict(copy.deepcopy(BASE_P1))
+    with pytest.raises(ds.ScenarioError, match=r"field controler.k\[0\]: no field 'controler' "
+                       r"\(did you mean 'controller'\?\)"):
+        sc.with_(**{"controler.k[0]": 1.0})
+    with pytest.raises(ds.ScenarioError, match=r"field controller.Gama: unknown key \(did you "
+                       r"mean 'Gamma'\?"):
+        sc.with_(**{"controller.Gama": 1.0})
+    from dynsurf.scenarios.loader import get_path, scenario_dict
+    with pytest.raises(ds.ScenarioError, match=r"no field 'acuator' \(did you mean "
+                       r"'actuator'\?\)"):
+        get_path(scenario_dict(sc), "acuator.v_max")
+    # nothing close: no guess, but the keys that exist
+    with pytest.raises(ds.ScenarioError) as info:
+        sc.with_(**{"zzz.k": 1.0})
+    assert "did you mean" not in str(info.value) and "have: actuator" in str(info.value)

@@ -6,13 +6,14 @@ Errors are :class:`ScenarioError`, one line each: ``FILE: field a.b[2]: what is 
 from __future__ import annotations
 
 import copy
+import difflib
 import re
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from dynsurf.scenarios.schema import Scenario
 
@@ -66,27 +67,118 @@ def _loc(loc: tuple[Any, ...]) -> str:
     return out or "(top level)"
 
 
-def format_validation_error(err: ValidationError, src: str) -> str:
-    """One line naming the file, the first failing field and what is allowed."""
-    e = err.errors(include_url=False)[0]
-    field = _loc(tuple(e["loc"]))
+def _quoted(text: str) -> list[str]:
+    return re.findall(r"'([^']*)'", text)
+
+
+def _models_in(ann: Any) -> list[type[BaseModel]]:
+    """The pydantic models inside a type annotation (through unions, lists, ``Annotated``)."""
+    out: list[type[BaseModel]] = []
+    stack = [ann]
+    while stack:
+        a = stack.pop(0)
+        if isinstance(a, type) and issubclass(a, BaseModel):
+            if a not in out:
+                out.append(a)
+        elif not isinstance(a, str):
+            stack.extend(get_args(a))
+    return out
+
+
+def _fields(model: type[BaseModel]) -> dict[str, Any]:
+    """A model's fields by the key a file uses (the alias where there is one)."""
+    return {info.alias or name: info for name, info in model.model_fields.items()}
+
+
+def allowed_keys(loc: tuple[Any, ...], root: type[BaseModel] = Scenario) -> list[str] | None:
+    """The keys a scenario table at pydantic location ``loc`` may hold (``None``: any key).
+
+    ``loc`` may contain the discriminator tags pydantic adds (``"saturation"``, ``"block"``,
+    …); a tag narrows a union to its member.
+    """
+    cands: list[type[BaseModel]] = [root]
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        hit = [_fields(m)[part] for m in cands if part in _fields(m)]
+        if hit:
+            cands = [sub for info in hit for sub in _models_in(info.annotation)]
+            if not cands:
+                return None  # a free mapping such as plant.params
+            continue
+        tagged = [m for m in cands if "type" in m.model_fields
+                  and part in get_args(m.model_fields["type"].annotation)]
+        if tagged:
+            cands = tagged
+    keys: list[str] = []
+    for m in cands:
+        keys += [k for k in _fields(m) if k not in keys and k != "provenance"]
+    return keys
+
+
+def suggest(word: str, allowed: list[str] | tuple[str, ...]) -> str:
+    """`` (did you mean 'x'?)`` for the closest allowed word, or ``""`` if none is close."""
+    close = difflib.get_close_matches(str(word), [str(a) for a in allowed], n=1, cutoff=0.6)
+    if not close:
+        lower = {str(a).lower(): str(a) for a in allowed}
+        close = [lower[str(word).lower()]] if str(word).lower() in lower else []
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _one_error(e: Any) -> tuple[str, str]:
+    """``(dotted field, what is wrong and allowed)`` of one pydantic error."""
+    loc = tuple(e["loc"])
+    field = _loc(loc)
     kind = e["type"]
+    ctx = e.get("ctx") or {}
     if kind == "missing":
         msg = "missing required key"
     elif kind == "extra_forbidden":
-        msg = "unknown key"
+        keys = allowed_keys(loc[:-1]) or []
+        hint = suggest(loc[-1], keys).strip(" ()")
+        msg = "unknown key" + (f" ({hint + ' ' if hint else ''}allowed: {', '.join(keys)})"
+                               if keys else "")
     else:
         msg = e["msg"].removeprefix("Value error, ")
         if "input" in e and kind not in ("model_type",) and not isinstance(e["input"], dict):
             msg += f" (got {e['input']!r})"
+        if kind == "literal_error":
+            msg += suggest(e.get("input", ""), _quoted(str(ctx.get("expected", ""))))
+        elif kind == "union_tag_invalid":
+            msg += suggest(ctx.get("tag", ""), _quoted(str(ctx.get("expected_tags", ""))))
     # a model-level check names its own field: "plant.z[1]: …", "actuator.v_max must be …"
     lead = (re.match(r"([A-Za-z_]\w*(?:\.\w+|\[\d+\])*(?: \([^)]*\))?): (.*)$", msg)
             or re.match(r"([A-Za-z_]\w*(?:\.\w+|\[\d+\])+) (.*)$", msg))
     if lead and (field == "(top level)" or lead.group(1).startswith(field)):
         field, msg = lead.group(1), lead.group(2)
-    more = len(err.errors()) - 1
-    tail = f" [+{more} more]" if more > 0 else ""
-    return f"{src}: field {field}: {msg}{tail}"
+    return field, msg
+
+
+def validation_errors(err: ValidationError) -> list[tuple[str, str]]:
+    """Every distinct failure of a validation, as ``(dotted field, message)`` pairs.
+
+    One entry per field: of the alternatives of a union (``v_max`` given as a number or a
+    list) only the first is kept, and an error on a field is dropped where one of its own
+    elements or keys has a more specific error.
+    """
+    found: dict[str, str] = {}
+    for e in err.errors(include_url=False):
+        field, msg = _one_error(e)
+        found.setdefault(field, msg)
+    return [(f, m) for f, m in found.items()
+            if not any(o != f and o.startswith((f"{f}.", f"{f}[")) for o in found)]
+
+
+def format_validation_error(err: ValidationError, src: str) -> str:
+    """One line naming the file and every failing field with what is allowed.
+
+    A single failure reads ``FILE: field a.b[2]: what is allowed``; several read
+    ``FILE: N errors: field a: …; field b: …`` (all of them, in file order).
+    """
+    errs = validation_errors(err)
+    if len(errs) == 1:
+        return f"{src}: field {errs[0][0]}: {errs[0][1]}"
+    return f"{src}: {len(errs)} errors: " + "; ".join(f"field {f}: {m}" for f, m in errs)
 
 
 def from_dict(data: dict[str, Any], src: str = "<dict>") -> Scenario:
@@ -174,7 +266,8 @@ def _walk(data: dict[str, Any], path: str, src: str, create_last: bool) -> tuple
                 key = "lambda"
             elif not (last and not idx and create_last):
                 have = ", ".join(sorted(node)) or "nothing"
-                raise ScenarioError(f"{src}: field {path}: no field {key!r} (have: {have})")
+                raise ScenarioError(f"{src}: field {path}: no field {key!r}"
+                                    f"{suggest(key, sorted(node))} (have: {have})")
         if last and not idx:
             return node, key
         node_key: Any = key
