@@ -29,6 +29,13 @@ PosFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
 
+def _d(description: str, unit: str = "", eq: str = "") -> dict[str, Any]:
+    """Keyword arguments of ``Field`` for one documented field: its meaning, its unit and the
+    paper equation it enters (rendered by :mod:`dynsurf.scenarios.reference` into
+    docs/reference/parameters.md)."""
+    return {"description": description, "json_schema_extra": {"unit": unit, "eq": eq}}
+
+
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True, strict=True)
 
@@ -37,17 +44,34 @@ class _Strict(BaseModel):
 class Simulation(_Strict):
     """Solver and timing settings."""
 
-    t_final: PosFloat = Field(description="horizon in s")
-    dt: PosFloat = Field(1e-4, description="fixed step in s (RK4) / output step (adaptive)")
-    solver: Literal["rk4", "adaptive"] = "rk4"
-    method: Literal["RK45", "DOP853", "Radau", "LSODA", "BDF"] = "DOP853"
-    rtol: PosFloat = 1e-9
-    atol: PosFloat = 1e-11
-    timing: Literal["continuous", "sampled"] = "continuous"
-    Ts: PosFloat | None = Field(None, description="sample period for timing = 'sampled'")
-    record_every: Annotated[int, Field(ge=1)] = 1
-    divergence_bound: PosFloat = 1e8
-    t_window: NonNegFloat | None = Field(None, description="start of the windowed-RMS window")
+    t_final: PosFloat = Field(**_d(
+        "simulated horizon T_f; the metrics integrate over [0, T_f]", "s", "P1 §1.5 (T_f)"))
+    dt: PosFloat = Field(1e-4, **_d(
+        "fixed RK4 step (solver = 'rk4') or output step (solver = 'adaptive'); t_final must be "
+        "a whole number of steps", "s"))
+    solver: Literal["rk4", "adaptive"] = Field("rk4", **_d(
+        "'rk4': classic fixed-step Runge–Kutta 4 with step dt (what the studies use); "
+        "'adaptive': scipy's solve_ivp with `method`, `rtol`, `atol`, output every dt"))
+    method: Literal["RK45", "DOP853", "Radau", "LSODA", "BDF"] = Field("DOP853", **_d(
+        "solve_ivp method when solver = 'adaptive'"))
+    rtol: PosFloat = Field(1e-9, **_d("relative tolerance of the adaptive solver", "—"))
+    atol: PosFloat = Field(1e-11, **_d("absolute tolerance of the adaptive solver", "[x]"))
+    timing: Literal["continuous", "sampled"] = Field("continuous", **_d(
+        "'continuous': the control law is evaluated at every RK4 stage (the papers' continuous-"
+        "time controllers); 'sampled': the control is computed every Ts and held in between "
+        "(zero-order hold, a digital controller)"))
+    Ts: PosFloat | None = Field(None, **_d(
+        "sample period of the held control when timing = 'sampled' (required then); a whole "
+        "multiple of dt", "s"))
+    record_every: Annotated[int, Field(ge=1)] = Field(1, **_d(
+        "keep every N-th step in the recorded series (1: every step); the metrics are still "
+        "accumulated at every step", "steps"))
+    divergence_bound: PosFloat = Field(1e8, **_d(
+        "the run stops (status 'diverged') as soon as a state or recorded signal leaves "
+        "±divergence_bound or turns NaN", "[x]"))
+    t_window: NonNegFloat | None = Field(None, **_d(
+        "start of the window of the windowed metrics (RMS over [t_window, T_f]); default: no "
+        "window", "s"))
 
     @model_validator(mode="after")
     def _check(self) -> Simulation:
@@ -79,11 +103,14 @@ class Simulation(_Strict):
 class SineTerm(_Strict):
     """One term ``amplitude·fn(ω t + phase)``, ``ω`` given as ``omega`` or ``omega_pi·π``."""
 
-    amplitude: FiniteFloat
-    omega: FiniteFloat | None = None
-    omega_pi: FiniteFloat | None = None
-    phase: FiniteFloat = 0.0
-    fn: Literal["sin", "cos"] = "sin"
+    amplitude: FiniteFloat = Field(**_d("amplitude a_k of the term", "[y]"))
+    omega: FiniteFloat | None = Field(None, **_d(
+        "angular frequency ω_k (give omega or omega_pi)", "rad/s"))
+    omega_pi: FiniteFloat | None = Field(None, **_d(
+        "angular frequency as a multiple of π: ω_k = omega_pi·π (give omega or omega_pi)",
+        "π rad/s"))
+    phase: FiniteFloat = Field(0.0, **_d("phase φ_k", "rad"))
+    fn: Literal["sin", "cos"] = Field("sin", **_d("the function of the term, sin or cos"))
 
     @model_validator(mode="after")
     def _one_omega(self) -> SineTerm:
@@ -103,22 +130,28 @@ class SineTerm(_Strict):
 
 
 class SinusoidsRef(_Strict):
-    type: Literal["sinusoids"]
-    offset: FiniteFloat = 0.0
-    terms: Annotated[list[SineTerm], Field(min_length=1)]
+    type: Literal["sinusoids"] = Field(**_d(
+        "a sum of sinusoids y_d = offset + Σ_k a_k fn(ω_k t + φ_k) (P1's and P2's references)",
+        "", "P1 §2.1, P2 §3.6"))
+    offset: FiniteFloat = Field(0.0, **_d("constant offset of y_d", "[y]"))
+    terms: Annotated[list[SineTerm], Field(min_length=1)] = Field(**_d(
+        "the sinusoidal terms (at least one)"))
 
 
 class StepRef(_Strict):
-    type: Literal["step"]
-    amplitude: FiniteFloat = 1.0
-    t0: NonNegFloat = 0.0
-    y0: FiniteFloat = 0.0
+    type: Literal["step"] = Field(**_d("a step: y_d = y0 for t < t0, amplitude from t0 on"))
+    amplitude: FiniteFloat = Field(1.0, **_d("value of y_d from t0 on", "[y]"))
+    t0: NonNegFloat = Field(0.0, **_d("time of the step", "s"))
+    y0: FiniteFloat = Field(0.0, **_d("value of y_d before t0", "[y]"))
 
 
 class PiecewiseLinearRef(_Strict):
-    type: Literal["piecewise_linear"]
-    times: Annotated[list[FiniteFloat], Field(min_length=2)]
-    values: Annotated[list[FiniteFloat], Field(min_length=2)]
+    type: Literal["piecewise_linear"] = Field(**_d(
+        "linear interpolation through breakpoints, constant outside them"))
+    times: Annotated[list[FiniteFloat], Field(min_length=2)] = Field(**_d(
+        "breakpoint times, strictly increasing (at least two)", "s"))
+    values: Annotated[list[FiniteFloat], Field(min_length=2)] = Field(**_d(
+        "y_d at each breakpoint (one per time)", "[y]"))
 
     @model_validator(mode="after")
     def _check(self) -> PiecewiseLinearRef:
@@ -132,10 +165,12 @@ class PiecewiseLinearRef(_Strict):
 class ExprRef(_Strict):
     """A reference written as an expression of ``t``; ``ẏ_d``, ``ÿ_d`` derived symbolically."""
 
-    type: Literal["expr"]
+    type: Literal["expr"] = Field(**_d(
+        "y_d written as an expression of t; ẏ_d and ÿ_d are derived symbolically"))
     y_d: str = Field(description="expression of t and the params, e.g. '0.5*(sin(t) + "
                      "sin(0.5*t))'")
-    params: dict[str, FiniteFloat] = Field(default_factory=dict)
+    params: dict[str, FiniteFloat] = Field(default_factory=dict, **_d(
+        "named constants the expression may use"))
 
     @model_validator(mode="after")
     def _check(self) -> ExprRef:
@@ -154,7 +189,8 @@ class ExprRef(_Strict):
 class TrapezoidRef(_Strict):
     """P1's trapezoidal wave (eq. 71)."""
 
-    type: Literal["chen2016_trapezoid"]
+    type: Literal["chen2016_trapezoid"] = Field(**_d(
+        "P1's trapezoidal wave of the flexible-joint example", "", "P1 eq. 71"))
 
 
 ReferenceSpec = Annotated[
@@ -189,54 +225,74 @@ class _ActBlock(_Strict):
 class SaturationAct(_ActBlock):
     """Hard saturation (P1 eq. 2) or its tanh model (eq. 13), symmetric or asymmetric."""
 
-    type: Literal["saturation", "smooth_saturation"]
-    v_max: ChanFloat
-    v_min: ChanFloat | None = Field(None, description="lower limit; default −v_max")
+    type: Literal["saturation", "smooth_saturation"] = Field(**_d(
+        "'saturation': the hard limit sat(u) the plant receives in P1 (eq. 2); "
+        "'smooth_saturation': its tanh model g(u) = v_max·tanh(u/v_max) (eq. 13, P1's analysis "
+        "only)", "", "P1 eqs. 2, 13"))
+    v_max: ChanFloat = Field(**_d(
+        "upper limit v_max (> 0): a scalar, or one per plant input", "[u]", "P1 eq. 2"))
+    v_min: ChanFloat | None = Field(None, **_d(
+        "lower limit (asymmetric saturation); default −v_max", "[u]", "P1 eq. 2"))
 
 
 class NoAct(_ActBlock):
-    type: Literal["none"]
+    type: Literal["none"] = Field(**_d("no actuator: the plant receives the controller's u"))
 
 
 class BacklashAct(_ActBlock):
     """Backlash-like hysteresis (P2 eqs. 2–3), one per subsystem (lists) or shared (scalars)."""
 
-    type: Literal["backlash_hysteresis"]
-    c: ChanPos
-    xi: ChanPos
-    B: ChanFloat
-    mode: Literal["closed_form", "ode"] = "closed_form"
-    u0: ChanFloat = 0.0
-    v0: ChanFloat = 0.0
-    ode_limit: PosFloat = 2.785
+    type: Literal["backlash_hysteresis"] = Field(**_d(
+        "backlash-like hysteresis du/dt = ξ|dv/dt|(c v − u) + B dv/dt between the controller's "
+        "v_j and the plant's u_j", "", "P2 eqs. 2–3"))
+    c: ChanPos = Field(**_d(
+        "slope c_j of the hysteresis (c_j > B_j, c_j > 0)", "[u]/[v]", "P2 eq. 2"))
+    xi: ChanPos = Field(**_d("rate ξ_j at which u_j approaches c_j v_j", "1/[v]", "P2 eq. 2"))
+    B: ChanFloat = Field(**_d("coefficient B_j of dv/dt (B_j < c_j)", "[u]/[v]", "P2 eq. 2"))
+    mode: Literal["closed_form", "ode"] = Field("closed_form", **_d(
+        "'closed_form': the explicit solution (eq. 3), exact for an input moving monotonically "
+        "over a step; 'ode': one RK4 step of eq. 2 with dv/dt by backward difference", "",
+        "P2 eqs. 2–3, spec §3.2"))
+    u0: ChanFloat = Field(0.0, **_d(
+        "initial output u_j(0) (not given by P2: 0)", "[u]", "P2 eq. 3 (u_j0)"))
+    v0: ChanFloat = Field(0.0, **_d(
+        "initial input v_j(0) (not given by P2: 0)", "[v]", "P2 eq. 3 (v_j0)"))
+    ode_limit: PosFloat = Field(2.785, **_d(
+        "mode = 'ode' refuses a step where ξ|v − v_k| reaches this value (RK4's real-axis "
+        "stability limit, 2.785)", "—"))
 
 
 class DeadZoneAct(_ActBlock):
     """Dead zone: ``m_r(u − b_r)`` above ``b_r``, ``m_l(u − b_l)`` below ``b_l``, else 0."""
 
-    type: Literal["dead_zone"]
-    m: ChanPos | None = None
-    b: ChanFloat | None = None
-    m_l: ChanPos | None = None
-    b_l: ChanFloat | None = None
-    m_r: ChanPos | None = None
-    b_r: ChanFloat | None = None
+    type: Literal["dead_zone"] = Field(**_d(
+        "dead zone: m_r(u − b_r) above b_r, m_l(u − b_l) below b_l, 0 between; give m, b "
+        "(symmetric) or all of m_l, b_l, m_r, b_r"))
+    m: ChanPos | None = Field(None, **_d("slope of both sides (symmetric form, with b)", "—"))
+    b: ChanFloat | None = Field(None, **_d(
+        "half-width of the symmetric dead zone (b_r = b, b_l = −b; ≥ 0)", "[u]"))
+    m_l: ChanPos | None = Field(None, **_d("slope left of b_l", "—"))
+    b_l: ChanFloat | None = Field(None, **_d("left breakpoint (b_l ≤ b_r)", "[u]"))
+    m_r: ChanPos | None = Field(None, **_d("slope right of b_r", "—"))
+    b_r: ChanFloat | None = Field(None, **_d("right breakpoint", "[u]"))
 
 
 class RateLimitAct(_ActBlock):
     """Rate limit ``|u̇| ≤ rate`` (exact over each step for a held input)."""
 
-    type: Literal["rate_limit"]
-    rate: ChanPos
-    y0: ChanFloat = 0.0
+    type: Literal["rate_limit"] = Field(**_d(
+        "rate limit |du/dt| ≤ rate, exact over each step for a held input"))
+    rate: ChanPos = Field(**_d("largest rate of change of the output", "[u]/s"))
+    y0: ChanFloat = Field(0.0, **_d("initial output", "[u]"))
 
 
 class LagAct(_ActBlock):
     """First-order lag ``T ẏ + y = u`` (exact over each step for a held input)."""
 
-    type: Literal["lag"]
-    T: ChanPos
-    y0: ChanFloat = 0.0
+    type: Literal["lag"] = Field(**_d(
+        "first-order lag T ẏ + y = u, exact over each step for a held input"))
+    T: ChanPos = Field(**_d("time constant T", "s"))
+    y0: ChanFloat = Field(0.0, **_d("initial output", "[u]"))
 
 
 ActuatorSpec = Annotated[SaturationAct | NoAct | BacklashAct | DeadZoneAct | RateLimitAct
@@ -260,9 +316,16 @@ class StrictFeedbackParts(_Strict):
     parameters only (P2's controller evaluates them, spec §3.5).
     """
 
-    f: list[str]
-    g: list[str]
-    d: list[str] | None = Field(None, description="default: zero")
+    f: list[str] = Field(**_d(
+        "f_{j,i}: one expression per state, of t, the states, the inputs of earlier subsystems "
+        "and the params", "", "P2 eq. 1"))
+    g: list[str] = Field(**_d(
+        "g_{j,i}: the gain of the next state (or of u_j in a subsystem's last state), one "
+        "expression per state, of t, the states and the params; the controller evaluates them",
+        "", "P2 eq. 1"))
+    d: list[str] | None = Field(None, **_d(
+        "disturbances d_{j,i}, one expression per state, of t, the states and the params; "
+        "default: zero", "", "P2 eq. 1"))
 
     def d_or_zero(self, n: int) -> list[str]:
         """``d``, or ``"0"`` for every state."""
@@ -293,16 +356,27 @@ class ExprPlant(_Strict):
     (otherwise derived, and checked when given).
     """
 
-    type: Literal["expr"]
-    states: Annotated[list[str], Field(min_length=1, max_length=64)]
-    inputs: Annotated[list[str], Field(min_length=1, max_length=9)]
-    outputs: Annotated[list[str], Field(min_length=1, max_length=9)]
-    params: dict[str, FiniteFloat] = Field(default_factory=dict)
-    f: list[str] | None = None
-    strict_feedback: StrictFeedbackParts | None = None
-    z: list[str] | None = None
-    x0: list[FiniteFloat]
-    description: str = ""
+    type: Literal["expr"] = Field(**_d("a plant written as equations (docs/plants.md)"))
+    states: Annotated[list[str], Field(min_length=1, max_length=64)] = Field(**_d(
+        "state names, in order (1–64)", "", "P1 eq. 1, P2 eq. 1"))
+    inputs: Annotated[list[str], Field(min_length=1, max_length=9)] = Field(**_d(
+        "input names, one per control channel (1–9; more than one: a MIMO plant)"))
+    outputs: Annotated[list[str], Field(min_length=1, max_length=9)] = Field(**_d(
+        "one output expression per input: y (MIMO: y_j, the first state of subsystem j)", "",
+        "P1 eq. 1 (y = x_1), P2 eq. 1 (y_j = x_{j,1})"))
+    params: dict[str, FiniteFloat] = Field(default_factory=dict, **_d(
+        "named constants the expressions use (the physical parameters)"))
+    f: list[str] | None = Field(None, **_d(
+        "the dynamics ẋ = f(t, x, inputs), one expression per state (or give strict_feedback)",
+        "", "P1 eq. 1"))
+    strict_feedback: StrictFeedbackParts | None = Field(None, **_d(
+        "P2's strict-feedback parts f, g, d instead of f (needed by controller.type = "
+        "'liu2016')", "", "P2 eq. 1"))
+    z: list[str] | None = Field(None, **_d(
+        "P1's canonical coordinates z_1 = y, z_{i+1} = ż_i as expressions of the states "
+        "(derived when not given; checked when given)", "", "P1 eqs. 7–12"))
+    x0: list[FiniteFloat] = Field(**_d("initial state x(0), one value per state", "[x]"))
+    description: str = Field("", **_d("free text shown in listings and reports"))
 
     @model_validator(mode="after")
     def _check(self) -> ExprPlant:
@@ -411,9 +485,12 @@ class ExprPlant(_Strict):
 class PythonPlantSpec(_Strict):
     """A plant supplied at run time as Python callables (``simulate(sc, plant=PythonPlant)``)."""
 
-    type: Literal["python"]
-    order: Annotated[int, Field(ge=2, le=9)]
-    description: str = ""
+    type: Literal["python"] = Field(**_d(
+        "a plant supplied at run time as Python callables (simulate(sc, "
+        "plant=PythonPlant(...)))"))
+    order: Annotated[int, Field(ge=2, le=9)] = Field(**_d(
+        "number of states n (P1's relative degree)", "", "P1 eq. 1"))
+    description: str = Field("", **_d("free text shown in listings and reports"))
 
     @property
     def mimo(self) -> bool:
@@ -427,20 +504,45 @@ PlantSpec = Annotated[ExprPlant | PythonPlantSpec, Field(discriminator="type")]
 class Chen2016Controller(_Strict):
     """P1's adaptive neural DSC with integral sliding surface (spec §1.4, §1.6)."""
 
-    type: Literal["chen2016"]
-    scheme: Literal["S1", "S2", "S3"] = "S1"
-    k: Annotated[list[PosFloat], Field(min_length=2, max_length=9)]
-    lambda_: NonNegFloat = Field(alias="lambda")
-    tau: Annotated[list[PosFloat], Field(min_length=1, max_length=8)]
-    delta: PosFloat
-    sigma: NonNegFloat
-    Gamma: PosFloat
-    varpi: NonNegFloat
-    eps_hat0: FiniteFloat = 0.01
-    W0: FiniteFloat | list[FiniteFloat] = 0.0
-    r: Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)]
-    nn_inputs: list[str] | None = None
-    robust_term: bool = True
+    type: Literal["chen2016"] = Field(**_d(
+        "P1's adaptive neural DSC with an integral sliding surface", "",
+        "P1 eqs. 21–46, spec §1.4"))
+    scheme: Literal["S1", "S2", "S3"] = Field("S1", **_d(
+        "'S1': the proposed scheme (NN term and robust term); 'S2': S1 with the NN off; 'S3': "
+        "P1's chain without the integral term (λ = 0), the comparison DSC", "",
+        "P1 §Simulations, spec §1.6"))
+    k: Annotated[list[PosFloat], Field(min_length=2, max_length=9)] = Field(**_d(
+        "gains k_1..k_n > 0, one per step (n = plant order): z̄_2 = −k_1 s_1 + …, z̄_{i+1} = "
+        "−k_i s_i − s_{i−1} + β̇_i, u = −k_n s_n − …", "1/s", "P1 eqs. 22, 29, 36, 45"))
+    lambda_: NonNegFloat = Field(alias="lambda", **_d(
+        "weight λ of the integral sliding surface s_1 = e_1 + λ∫e_1 dt (also in z̄_2 = −k_1 s_1 "
+        "+ ẏ_d − λ e_1); S3 uses λ = 0", "1/s", "P1 eqs. 21–22"))
+    tau: Annotated[list[PosFloat], Field(min_length=1, max_length=8)] = Field(**_d(
+        "DSC filter time constants τ_2..τ_n (n − 1 values): τ_{i+1} β̇_{i+1} + β_{i+1} = "
+        "z̄_{i+1}", "s", "P1 eqs. 23, 30, 37"))
+    delta: PosFloat = Field(**_d(
+        "boundary-layer width δ of tanh(s_n/δ) in the robust term and the bound-estimate law",
+        "[s_n]", "P1 eqs. 45–46"))
+    sigma: NonNegFloat = Field(**_d(
+        "σ-modification (leakage) of the weight law dŴ/dt = Γ[φ(X) s_n − σŴ]", "—", "P1 eq. 46"))
+    Gamma: PosFloat = Field(**_d("adaptation gain Γ of the weight law (Γ·I)", "—", "P1 eq. 46"))
+    varpi: NonNegFloat = Field(**_d(
+        "adaptation gain ϖ_εN of the bound estimate dε̂_N/dt = ϖ_εN s_n tanh(s_n/δ)", "—",
+        "P1 eq. 46"))
+    eps_hat0: FiniteFloat = Field(0.01, **_d(
+        "initial bound estimate ε̂_N(0)", "[u]", "P1 eq. 46 (ε̂_N(0) = 0.01)"))
+    W0: FiniteFloat | list[FiniteFloat] = Field(0.0, **_d(
+        "initial weights Ŵ(0): one value for all, or one per NN input (P1 does not say: 0)", "—",
+        "P1 eq. 46"))
+    r: Annotated[list[FiniteFloat], Field(min_length=4, max_length=4)] = Field(**_d(
+        "parameters (r1, r2, r3, r4) of the sigmoid basis φ(X_k) = r1/(r2 + exp(−X_k/r3)) + r4;"
+        " r3 ≠ 0", "—", "P1 eq. 20"))
+    nn_inputs: list[str] | None = Field(None, **_d(
+        "signals fed to the NN: z1..z9, s1..s9, e, y_d, yd_dot, yd_ddot, beta_dot_n, int_e; "
+        "default the design equations' z̄_n = [z_1..z_n]", "", "P1 eq. 19, spec §1.9"))
+    robust_term: bool = Field(True, **_d(
+        "include the robust term ε̂_N tanh(s_n/δ) and its law (false: the S2 variant 'S2-nr')",
+        "", "P1 eqs. 45–46"))
 
     @field_validator("r")
     @classmethod
@@ -472,10 +574,14 @@ class Chen2016Controller(_Strict):
 class Liu2016PPC(_Strict):
     """Prescribed performance of one subsystem (P2 eqs. 4-6): ``ς_0, ς_∞, l, δ``."""
 
-    rho0: PosFloat
-    rho_inf: PosFloat
-    l: PosFloat
-    delta: FiniteFloat
+    rho0: PosFloat = Field(**_d(
+        "initial width ς_0j of the performance function ς_j(t) = (ς_0j − ς_∞j)e^{−l_j t} + ς_∞j",
+        "[y]", "P2 eq. 4"))
+    rho_inf: PosFloat = Field(**_d("steady-state width ς_∞j (< ς_0j)", "[y]", "P2 eq. 4"))
+    l: PosFloat = Field(**_d("decay rate l_j of the performance function", "1/s", "P2 eq. 4"))
+    delta: FiniteFloat = Field(**_d(
+        "asymmetry δ_j ∈ (0, 1): the bounds are −δ_j ς_j < e_j < ς_j (e_j(0) ≥ 0) or −ς_j < e_j"
+        " < δ_j ς_j (e_j(0) < 0)", "—", "P2 eqs. 5–6"))
 
     @model_validator(mode="after")
     def _check(self) -> Liu2016PPC:
@@ -488,16 +594,32 @@ class Liu2016PPC(_Strict):
 class Liu2016Network(_Strict):
     """A Gaussian RBF network ``ω̂_{j,i}ᵀθ_{j,i}`` of step ``i`` (spec §3.4, §3.6)."""
 
-    step: Annotated[int, Field(ge=1, le=9)]
-    inputs: Annotated[list[str], Field(min_length=1)]
-    layout: Literal["diagonal", "tensor"] = "diagonal"
-    n_nodes: Annotated[int, Field(ge=1)] | None = None
-    per_dim: Annotated[int, Field(ge=1)] | list[Annotated[int, Field(ge=1)]] | None = None
-    lo: FiniteFloat | list[FiniteFloat]
-    hi: FiniteFloat | list[FiniteFloat]
-    width: PosFloat
-    two_sigma_sq: bool = False
-    W0: FiniteFloat | list[FiniteFloat] = 0.0
+    step: Annotated[int, Field(ge=1, le=9)] = Field(**_d(
+        "the step i of the subsystem whose unknown function this network approximates (1..n_j)",
+        "", "P2 eqs. 16, 26, 38"))
+    inputs: Annotated[list[str], Field(min_length=1)] = Field(**_d(
+        "names of the plant states (and inputs of earlier subsystems) fed to the network", "",
+        "P2 eq. 10"))
+    layout: Literal["diagonal", "tensor"] = Field("diagonal", **_d(
+        "centres ν_k: 'diagonal' puts n_nodes points on the diagonal of the box [lo, hi]; "
+        "'tensor' a grid with per_dim points per input", "", "spec §3.7 item 12"))
+    n_nodes: Annotated[int, Field(ge=1)] | None = Field(None, **_d(
+        "number of centres of a 'diagonal' layout"))
+    per_dim: Annotated[int, Field(ge=1)] | list[Annotated[int, Field(ge=1)]] | None = Field(
+        None, **_d(
+        "points per input of a 'tensor' layout (a scalar or one per input)"))
+    lo: FiniteFloat | list[FiniteFloat] = Field(**_d(
+        "lower corner of the box of centres (a scalar or one per input)", "[x]"))
+    hi: FiniteFloat | list[FiniteFloat] = Field(**_d(
+        "upper corner of the box of centres (a scalar or one per input)", "[x]"))
+    width: PosFloat = Field(**_d(
+        "width π_j of the Gaussian basis θ_k(x) = exp(−‖x − ν_k‖²/π_j²)", "[x]",
+        "P2 eq. 10, spec §3.4"))
+    two_sigma_sq: bool = Field(False, **_d(
+        "use 2π_j² in the basis denominator (another common form)", "", "spec §3.4"))
+    W0: FiniteFloat | list[FiniteFloat] = Field(0.0, **_d(
+        "initial weights ω̂(0): one value for all, or one per node (P2: 0.2)", "—",
+        "P2 eqs. 24, 34, 44"))
 
     def centres(self) -> Any:
         """Centres, shape ``(n_nodes, len(inputs))`` (:func:`dynsurf.blocks.rbf.make_centres`)."""
@@ -524,18 +646,35 @@ class Liu2016Network(_Strict):
 class Liu2016Subsystem(_Strict):
     """Controller parameters of subsystem ``j`` (P2 eqs. 15-45; spec §3.5, §3.6)."""
 
-    k: Annotated[list[PosFloat], Field(min_length=2, max_length=9)]
-    alpha: Annotated[list[PosFloat], Field(min_length=1, max_length=8)]
-    gamma: PosFloat | list[PosFloat]
-    tau: PosFloat | list[PosFloat]
-    beta: NonNegFloat | list[NonNegFloat]
-    leakage: NonNegFloat | list[NonNegFloat]
-    mu: PosFloat
-    rho_hat0: FiniteFloat = 0.0
-    c_bar: PosFloat | None = Field(None, description="upper bound of c_j; default actuator c")
-    eta0: FiniteFloat = Field(0.0, description="η_{j,n}(0) = x_n(0) − x̂_n(0); paper: 0")
-    ppc: Liu2016PPC
-    networks: list[Liu2016Network] = Field(default_factory=list)
+    k: Annotated[list[PosFloat], Field(min_length=2, max_length=9)] = Field(**_d(
+        "gains k_{j,1}..k_{j,n} > 0, one per step (n_j = the subsystem's order)", "1/s",
+        "P2 eqs. 16, 26, 39"))
+    alpha: Annotated[list[PosFloat], Field(min_length=1, max_length=8)] = Field(**_d(
+        "DSC filter time constants α_{j,2}..α_{j,n} (n_j − 1 values): α ẋ^c + x^c = x^d", "s",
+        "P2 eqs. 17, 27"))
+    gamma: PosFloat | list[PosFloat] = Field(**_d(
+        "weight adaptation gains γ_{j,i} (a scalar or one per step)", "—", "P2 eqs. 24, 34, 44"))
+    tau: PosFloat | list[PosFloat] = Field(**_d(
+        "weights τ_{j,i} of the prediction error in the weight laws and the control (a scalar "
+        "or one per step)", "—", "P2 eqs. 24, 34, 38, 44, 45"))
+    beta: NonNegFloat | list[NonNegFloat] = Field(**_d(
+        "prediction-error feedback gains β_{j,i} of the serial–parallel models (a scalar or one"
+        " per step)", "1/s", "P2 eqs. 22, 32, 42"))
+    leakage: NonNegFloat | list[NonNegFloat] = Field(**_d(
+        "weight leakage δ_{j,i} (P2's second δ; its value is not given by P2)", "—",
+        "P2 eqs. 24, 34, 44, spec §3.7 item 8"))
+    mu: PosFloat = Field(**_d(
+        "adaptation gain μ_j of the hysteresis-bound estimate ρ̂_j", "—", "P2 eq. 45"))
+    rho_hat0: FiniteFloat = Field(0.0, **_d("initial estimate ρ̂_j(0)", "[v]", "P2 eq. 45"))
+    c_bar: PosFloat | None = Field(None, **_d(
+        "upper bound c̄_j of the hysteresis slope c_j the controller assumes; default the "
+        "actuator's c", "[u]/[v]", "P2 eq. 45, spec §3.7 item 14"))
+    eta0: FiniteFloat = Field(0.0, **_d(
+        "initial prediction error η_{j,n}(0) = x_n(0) − x̂_n(0) (P2: 0)", "[x]", "P2 eqs. 41–42"))
+    ppc: Liu2016PPC = Field(**_d(
+        "prescribed performance of this subsystem's tracking error", "", "P2 eqs. 4–9"))
+    networks: list[Liu2016Network] = Field(default_factory=list, **_d(
+        "RBF networks, at most one per step (the study: steps 2..n_j)", "", "P2 eqs. 16, 26, 38"))
 
     @model_validator(mode="after")
     def _check(self) -> Liu2016Subsystem:
@@ -569,17 +708,38 @@ class Liu2016Subsystem(_Strict):
 class Liu2016Controller(_Strict):
     """P2's prescribed-performance adaptive DSC with prediction errors (spec §3.5-§3.9)."""
 
-    type: Literal["liu2016"]
-    variant: Literal["printed", "corrected"] = "printed"
-    ppc: bool = True
-    law: Literal["regularised", "literal"] = "regularised"
-    eps_eta: PosFloat = 1e-4
-    eta_tol: NonNegFloat = 1e-12
-    sign_eq19: Literal["proof", "printed"] = "proof"
-    sign_eq39: Literal["proof", "printed"] = "proof"
-    step1_nn: bool = False
-    xhat1_init: Literal["z", "x"] = "z"
-    subsystems: Annotated[list[Liu2016Subsystem], Field(min_length=1, max_length=9)]
+    type: Literal["liu2016"] = Field(**_d(
+        "P2's prescribed-performance adaptive DSC with prediction errors, per subsystem", "",
+        "P2 eqs. 15–45, spec §3.5"))
+    variant: Literal["printed", "corrected"] = Field("printed", **_d(
+        "'printed': the final step as printed (eqs. 38–42, with spec §3.7's resolutions); "
+        "'corrected': a conventional DSC final step (spec §3.9, our correction, not the "
+        "authors')", "", "P2 eqs. 38–42, spec §3.9"))
+    ppc: bool = Field(True, **_d(
+        "prescribed performance on (the error transformation of eqs. 4–13); false: the "
+        "comparison controller without PPC", "", "P2 eqs. 4–13"))
+    law: Literal["regularised", "literal"] = Field("regularised", **_d(
+        "'regularised': σ²η/(τ(η² + ε_η)) in place of eq. 38's σ²/(τη); 'literal': as printed "
+        "(the run stops when |η_n| ≤ eta_tol)", "", "P2 eq. 38, spec §3.7 item 1"))
+    eps_eta: PosFloat = Field(1e-4, **_d(
+        "regularisation ε_η of the 'regularised' law", "[x]²", "spec §3.7 item 1"))
+    eta_tol: NonNegFloat = Field(1e-12, **_d(
+        "law = 'literal': |η_n| at or below this stops the run (status singular)", "[x]",
+        "P2 eq. 38"))
+    sign_eq19: Literal["proof", "printed"] = Field("proof", **_d(
+        "sign of the 2r_j²σ_{j,1} term of ȧ_{j,1}: 'proof' (+, as eq. 47 needs) or 'printed' "
+        "(−)", "", "P2 eqs. 19, 47, spec §3.7 item 2"))
+    sign_eq39: Literal["proof", "printed"] = Field("proof", **_d(
+        "sign of the k_{j,n}σ_{j,n} term of ȧ_{j,n}: 'proof' (+, as eq. 48 needs) or 'printed' "
+        "(−)", "", "P2 eqs. 39, 48, spec §3.7 item 3"))
+    step1_nn: bool = Field(False, **_d(
+        "use a step-1 network ω̂_{j,1}ᵀθ_{j,1} (eqs. 16, 22, 24; the study has none)", "",
+        "P2 eqs. 16, 22, 24"))
+    xhat1_init: Literal["z", "x"] = Field("z", **_d(
+        "x̂_{j,1}(0): 'z' = z_{j,1}(0), so that η_{j,1}(0) = 0; 'x' = x_{j,1}(0), as printed", "",
+        "P2 eq. 22, spec §3.7 item 4"))
+    subsystems: Annotated[list[Liu2016Subsystem], Field(min_length=1, max_length=9)] = Field(**_d(
+        "the parameters of each subsystem j = 1..m, in the plant's order"))
 
     @property
     def scheme(self) -> str:
@@ -593,11 +753,11 @@ ControllerSpec = Annotated[Chen2016Controller | Liu2016Controller, Field(discrim
 
 # ----------------------------------------------------------------------------- meta, study
 class Meta(_Strict):
-    name: str
-    study: str = "user"
-    case: str = ""
-    description: str = ""
-    source: str = ""
+    name: str = Field(**_d("scenario name (used in output file names)"))
+    study: str = Field("user", **_d("the study it belongs to (chen2016, liu2016, or user)"))
+    case: str = Field("", **_d("the case within the study"))
+    description: str = Field("", **_d("free text shown by `dynsurf list` and in reports"))
+    source: str = Field("", **_d("where the values come from (paper, section, table)"))
 
 
 def _class_check(plant: ExprPlant, family: str) -> None:
@@ -620,20 +780,27 @@ def _one_or_chain(v: Any) -> str:
 class Scenario(_Strict):
     """A complete, validated closed-loop scenario."""
 
-    scenario: Meta
-    simulation: Simulation
-    plant: PlantSpec
+    scenario: Meta = Field(**_d("name and description of the scenario"))
+    simulation: Simulation = Field(**_d("solver, horizon and timing"))
+    plant: PlantSpec = Field(**_d(
+        "the plant: equations (type = 'expr') or Python callables (type = 'python')"))
     actuator: Annotated[
         Annotated[ActuatorSpec, Tag("block")]
         | Annotated[list[ActuatorSpec], Field(max_length=8), Tag("chain")],
         Discriminator(_one_or_chain),
     ] = Field(description="one block, or the ordered chain from the controller's u to the plant")
-    reference: ReferenceSpec | None = None
-    references: list[ReferenceSpec] | None = Field(None, description="one per MIMO subsystem")
-    controller: ControllerSpec
-    study: dict[str, Any] = Field(default_factory=dict)
-    paper: dict[str, Any] = Field(default_factory=dict)
-    provenance: dict[str, dict[str, str]] = Field(default_factory=dict)
+    reference: ReferenceSpec | None = Field(None, **_d(
+        "the reference y_d(t) of a SISO scenario (or a MIMO scenario with one subsystem)"))
+    references: list[ReferenceSpec] | None = Field(None, **_d(
+        "one reference per MIMO subsystem (controller.type = 'liu2016')", "", "P2 §3.6"))
+    controller: ControllerSpec = Field(**_d("the controller family and its parameters"))
+    study: dict[str, Any] = Field(default_factory=dict, **_d(
+        "study-specific settings (read by dynsurf.studies, free form)"))
+    paper: dict[str, Any] = Field(default_factory=dict, **_d(
+        "the paper's reported values for this case (free form, for the comparison tables)"))
+    provenance: dict[str, dict[str, str]] = Field(default_factory=dict, **_d(
+        "tag and note of every value given as {value, tag, note} (filled by the loader; "
+        "reserved in files)"))
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
