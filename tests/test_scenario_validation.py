@@ -258,3 +258,11 @@ def test_a_misspelt_override_path_suggests_the_right_one():
     with pytest.raises(ds.ScenarioError) as info:
         sc.with_(**{"zzz.k": 1.0})
     assert "did you mean" not in str(info.value) and "have: actuator" in str(info.value)
+
+
+def test_a_misspelt_provenance_tag_suggests_the_right_one(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(BASE_TOML.replace("lambda = 1.0", 'lambda = { value = 1.0, tag = "infered" }'))
+    with pytest.raises(ds.ScenarioError, match=r"field controller.lambda: tag must be one of .*"
+                       r"\(got 'infered'\) \(did you mean 'inferred'\?\)"):
+        load(path)

@@ -41,7 +41,7 @@ def _strip_provenance(obj: Any, path: str, prov: dict[str, dict[str, str]], src:
             tag = obj.get("tag", "confirmed")
             if tag not in TAGS:
                 raise ScenarioError(f"{src}: field {path}: tag must be one of {TAGS} "
-                                    f"(got {tag!r})")
+                                    f"(got {tag!r}){suggest(tag, TAGS)}")
             prov[path] = {"tag": tag, "note": str(obj.get("note", ""))}
             return obj["value"]
         return {k: _strip_provenance(v, f"{path}.{k}" if path else k, prov, src)
