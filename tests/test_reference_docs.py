@@ -50,7 +50,8 @@ def test_every_model_and_field_is_in_the_reference():
 
 
 def test_the_reference_states_units_ranges_and_equations():
-    text = reference.parameters_markdown()
+    # (the generator escapes _ and * in prose so that k_1 s_1 is no emphasis)
+    text = reference.parameters_markdown().replace("\\_", "_").replace("\\*", "*")
     rows = {m.group(1): m.group(0) for m in re.finditer(r"^\| `(\w+)` \|.*$", text, re.M)}
     # P1's adaptive-law constants: meaning, range, unit column and equation (issue 13)
     assert "number ≥ 0" in rows["varpi"] and "P1 eq. 46" in rows["varpi"]

@@ -15,6 +15,7 @@ Regenerate with::
 
 from __future__ import annotations
 
+import re
 import sys
 import types
 import typing
@@ -140,6 +141,15 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|").replace("\n", " ")
 
 
+def _prose(text: str) -> str:
+    """Free text for a table cell: ``_`` and ``*`` outside code spans are literal, not
+    emphasis (``k_1 s_1``, ``0.5*sin(t)``)."""
+    parts = re.split(r"(`+[^`]*`+)", text)  # the odd parts are code spans
+    for i in range(0, len(parts), 2):
+        parts[i] = parts[i].replace("_", "\\_").replace("*", "\\*")
+    return "".join(parts)
+
+
 def _kind(model: type[BaseModel]) -> tuple[str, ...]:
     """The ``type`` values of a union member (empty for a plain table)."""
     info = model.model_fields.get("type")
@@ -176,15 +186,15 @@ def _section(model: type[BaseModel], path: str, level: int) -> list[str]:
     lines = [f"{'#' * level} {head}", ""]
     doc = (model.__doc__ or "").strip().split("\n\n")[0].replace("\n", " ")
     if doc and not doc.startswith(("Usage docs", "A base class")):
-        lines += [doc, ""]
+        lines += [_prose(doc), ""]
     lines += ["| key | allowed | default | unit | meaning | paper |",
               "|---|---|---|---|---|---|"]
     for name, info in model.model_fields.items():
         key = info.alias or name
         extra = info.json_schema_extra if isinstance(info.json_schema_extra, dict) else {}
         lines.append("| " + " | ".join(_cell(c) for c in (
-            f"`{key}`", _allowed(info), _default(info), str(extra.get("unit") or ""),
-            info.description or "", str(extra.get("eq") or ""))) + " |")
+            f"`{key}`", _allowed(info), _default(info), _prose(str(extra.get("unit") or "")),
+            _prose(info.description or ""), _prose(str(extra.get("eq") or "")))) + " |")
     return lines + [""]
 
 
