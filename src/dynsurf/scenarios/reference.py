@@ -134,6 +134,8 @@ def _default(info: FieldInfo) -> str:
         return f"`{str(d).lower()}`"
     if isinstance(d, str):
         return f'`"{d}"`'
+    if isinstance(d, float) and abs(d) >= 1e6:
+        return f"`{d:.6g}`".replace("e+0", "e").replace("e+", "e")  # 1e8, as written
     return f"`{d!r}`"
 
 
