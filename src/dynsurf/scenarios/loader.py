@@ -93,8 +93,20 @@ def _fields(model: type[BaseModel]) -> dict[str, Any]:
 def allowed_keys(loc: tuple[Any, ...], root: type[BaseModel] = Scenario) -> list[str] | None:
     """The keys a scenario table at pydantic location ``loc`` may hold (``None``: any key).
 
-    ``loc`` may contain the discriminator tags pydantic adds (``"saturation"``, ``"block"``,
-    …); a tag narrows a union to its member.
+    Parameters
+    ----------
+    loc : tuple
+        A pydantic error location without its last element, e.g. ``("controller",
+        "chen2016")``; the discriminator tags pydantic adds (``"saturation"``, ``"block"``, …)
+        narrow a union to its member, list indices are skipped.
+    root : type of BaseModel
+        The model ``loc`` starts from.
+
+    Returns
+    -------
+    list of str or None
+        The keys in schema order (aliases where there are any), or ``None`` for a free
+        mapping such as ``plant.params``.
     """
     cands: list[type[BaseModel]] = [root]
     for part in loc:
@@ -117,7 +129,20 @@ def allowed_keys(loc: tuple[Any, ...], root: type[BaseModel] = Scenario) -> list
 
 
 def suggest(word: str, allowed: list[str] | tuple[str, ...]) -> str:
-    """`` (did you mean 'x'?)`` for the closest allowed word, or ``""`` if none is close."""
+    """`` (did you mean 'x'?)`` for the closest allowed word, or ``""`` if none is close.
+
+    Parameters
+    ----------
+    word : str
+        What was written (a key, a path element, a choice).
+    allowed : sequence of str
+        What may be written there.
+
+    Returns
+    -------
+    str
+        The hint with a leading space, ready to append to a message.
+    """
     close = difflib.get_close_matches(str(word), [str(a) for a in allowed], n=1, cutoff=0.6)
     if not close:
         lower = {str(a).lower(): str(a) for a in allowed}
@@ -160,6 +185,16 @@ def validation_errors(err: ValidationError) -> list[tuple[str, str]]:
     One entry per field: of the alternatives of a union (``v_max`` given as a number or a
     list) only the first is kept, and an error on a field is dropped where one of its own
     elements or keys has a more specific error.
+
+    Parameters
+    ----------
+    err : pydantic.ValidationError
+        The failure of a scenario (or part of one) to validate.
+
+    Returns
+    -------
+    list of (str, str)
+        In the order pydantic reports them (file order).
     """
     found: dict[str, str] = {}
     for e in err.errors(include_url=False):
@@ -174,6 +209,18 @@ def format_validation_error(err: ValidationError, src: str) -> str:
 
     A single failure reads ``FILE: field a.b[2]: what is allowed``; several read
     ``FILE: N errors: field a: …; field b: …`` (all of them, in file order).
+
+    Parameters
+    ----------
+    err : pydantic.ValidationError
+        The failure.
+    src : str
+        What was validated (a file name, ``override``), the message's first word.
+
+    Returns
+    -------
+    str
+        The message of the :class:`ScenarioError`.
     """
     errs = validation_errors(err)
     if len(errs) == 1:
