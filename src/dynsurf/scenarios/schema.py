@@ -244,6 +244,23 @@ ActuatorSpec = Annotated[SaturationAct | NoAct | BacklashAct | DeadZoneAct | Rat
 
 
 # ----------------------------------------------------------------------------- plants
+#: A unit as people write it on an axis ("m", "m/s", "N·m", "rad"): printable, at most 24
+#: characters.
+UnitStr = Annotated[str, Field(min_length=1, max_length=24, pattern=r"^[^\x00-\x1f\x7f]+$")]
+
+_UNITS_DOC = ("units of the plant's quantities for figure axes and the signal reference "
+              "(docs/reference/signals.md), keyed by state or input name, and 't' for time; "
+              "default: none (axes without units)")
+
+
+def _check_units(units: dict[str, str], allowed: list[str], where: str) -> None:
+    """Refuse a ``units`` key that names no quantity of the plant (one-line error)."""
+    for key in units:
+        if key not in allowed:
+            raise ValueError(f"{where}.units: {key!r} is not a quantity of the plant "
+                             f"(allowed: {', '.join(allowed)})")
+
+
 @functools.lru_cache(maxsize=4096)
 def _parse(source: str, names: tuple[str, ...], field: str) -> Any:
     from dynsurf.plants.expr import parse
@@ -303,10 +320,13 @@ class ExprPlant(_Strict):
     z: list[str] | None = None
     x0: list[FiniteFloat]
     description: str = ""
+    units: dict[str, UnitStr] = Field(default_factory=dict, description=_UNITS_DOC)
 
     @model_validator(mode="after")
     def _check(self) -> ExprPlant:
         from dynsurf.plants.expr import check_name
+
+        _check_units(self.units, ["t", *self.states, *self.inputs], "plant")
 
         seen: dict[str, str] = {}
         for group in ("states", "inputs", "params"):
@@ -414,6 +434,13 @@ class PythonPlantSpec(_Strict):
     type: Literal["python"]
     order: Annotated[int, Field(ge=2, le=9)]
     description: str = ""
+    units: dict[str, UnitStr] = Field(default_factory=dict, description="units for figure "
+                                      "axes: 't' (time), 'y' (output), 'u' (plant input)")
+
+    @model_validator(mode="after")
+    def _units_known(self) -> PythonPlantSpec:
+        _check_units(self.units, ["t", "y", "u"], "plant")
+        return self
 
     @property
     def mimo(self) -> bool:
