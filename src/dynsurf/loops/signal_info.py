@@ -269,6 +269,11 @@ def _plant_units(scenario: Mapping[str, Any]) -> tuple[dict[str, str], list[str]
             list(plant.get("inputs", [])))
 
 
+def time_unit(scenario: Mapping[str, Any]) -> str:
+    """The unit of time: ``plant.units.t``, default ``"s"`` (that of ``simulation.dt``)."""
+    return str(_plant_units(scenario)[0].get("t", "s"))
+
+
 def family_of(scenario: Mapping[str, Any]) -> str:
     """The family (``controller.type``) of a scenario given as plain data."""
     return str((scenario.get("controller", {}) or {}).get("type", "chen2016"))
@@ -303,7 +308,7 @@ def unit_of(scenario: Mapping[str, Any], name: str) -> str | None:
         return units.get(name)
     j = idx.get("j", 1) - 1
     if rule.of == "t":
-        return units.get("t")
+        return time_unit(scenario)
     if rule.of == "u":
         base = units.get(inputs[j]) if j < len(inputs) else None
     elif rule.of == "y":
@@ -322,8 +327,7 @@ def unit_of(scenario: Mapping[str, Any], name: str) -> str | None:
     power = rule.time - (idx.get("i", 1) - 1 if rule.step else 0)
     if power == 0:
         return base
-    t = units.get("t")
-    return None if t is None else _times(base, t, power)
+    return _times(base, time_unit(scenario), power)
 
 
 #: P2 step-1 signals that live in the transformed (dimensionless) coordinate ``z_{j,1}``.
@@ -350,7 +354,7 @@ def markdown() -> str:
         "`{i}` is a step (1 … n), `{j}` a subsystem (1 … m), `{state}` a plant state under the",
         "name the scenario gives it. Units are rules over the plant's units, which a scenario",
         "gives in its optional `[plant.units]` table, keyed by state and input name and `t` for",
-        "time, for example",
+        "time (default `s`, the unit of `simulation.dt`), for example",
         "",
         "```toml",
         "[plant.units]",

@@ -321,12 +321,26 @@ class Result:
         return (*[e for _, e, _ in lp], *[c for _, _, c in lp])
 
     def plot(self, *names: str, ax: Any = None) -> Figure:
-        """Plot signals against time, one axis per name (default: :meth:`plot_names`;
-        ``y`` also draws ``y_d`` and ``u`` also ``v``).
+        """Plot signals against time, one axis per name (default: :meth:`plot_names`).
+
+        ``y`` also draws ``y_d``; an input draws the controller's and the actuator's output
+        with the saturation limits; a P2 error draws its prescribed bounds (see
+        :func:`dynsurf.plots.plot_result`).  Axes carry the units of ``plant.units``.  The
+        user's matplotlib state is left alone: no backend is selected and no ``rcParams``
+        change; without pyplot in use the figure is a plain :class:`matplotlib.figure.Figure`.
+
+        Parameters
+        ----------
+        *names : str
+            Recorded signals (:attr:`names`).
+        ax : Axes or sequence of Axes, optional
+            Draw into the user's axes (one for all names, or one per name).
 
         Returns
         -------
         matplotlib.figure.Figure
+            The figure drawn (that of ``ax`` when given); save it with ``fig.savefig(path)``
+            in any format matplotlib writes (PNG, SVG, PDF).
 
         Raises
         ------
