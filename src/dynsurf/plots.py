@@ -152,12 +152,30 @@ def plot_line(ax: Any, t: np.ndarray, x: np.ndarray, *fmt: str, **kwargs: Any) -
 
 # ----------------------------------------------------------------------------- pieces
 def log_axis(ax: Any) -> None:
-    """A logarithmic vertical axis whose tick labels are plain numbers (``0.01``, ``5``)."""
-    from matplotlib.ticker import LogFormatter
+    """A logarithmic vertical axis whose tick labels are plain numbers (``0.01``, ``5``).
+
+    Minor ticks are labelled when the axis spans little more than a decade (all of them
+    below half a decade, those at 2, 3 and 5 up to 1.3 decades), so a narrow range is
+    still readable.
+    """
+    from matplotlib.ticker import FuncFormatter
+
+    def major(v: float, _pos: int | None) -> str:
+        return f"{v:g}"
+
+    def minor(v: float, _pos: int | None) -> str:
+        lo, hi = sorted(ax.get_ylim())
+        if not lo > 0:
+            return ""
+        span = float(np.log10(hi / lo))
+        mant = round(v / 10.0 ** np.floor(np.log10(v) + 1e-9))
+        if span <= 0.5 or (span <= 1.3 and mant in (2, 3, 5)):
+            return f"{v:g}"
+        return ""
 
     ax.set_yscale("log")
-    ax.yaxis.set_major_formatter(LogFormatter(labelOnlyBase=False))
-    ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1.2, 0.6)))
+    ax.yaxis.set_major_formatter(FuncFormatter(major))
+    ax.yaxis.set_minor_formatter(FuncFormatter(minor))
 
 
 def title_text(text: str, width: int = 95) -> str:
@@ -167,13 +185,22 @@ def title_text(text: str, width: int = 95) -> str:
     return "\n".join(textwrap.wrap(text, width)) or text
 
 
-def legend_outside(ax: Any, **kwargs: Any) -> Any:
-    """The axis' legend to the right of its data area (nothing when no line is labelled)."""
+def legend_outside(ax: Any, where: str = "right", **kwargs: Any) -> Any:
+    """The axis' legend outside its data area (nothing when no line is labelled).
+
+    ``where = "right"`` puts it to the right of the axis, ``"top"`` above it in one row (for
+    a legend that stands for every row of a figure).
+    """
     handles, labels = ax.get_legend_handles_labels()
     if not handles:
         return None
-    opts = {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0), "borderaxespad": 0.0,
-            "frameon": False, "fontsize": STYLE["legend.fontsize"], "handlelength": 1.8}
+    opts: dict[str, Any] = {"frameon": False, "fontsize": STYLE["legend.fontsize"],
+                            "handlelength": 1.8, "borderaxespad": 0.0}
+    if where == "top":
+        opts |= {"loc": "lower left", "bbox_to_anchor": (0.0, 1.03), "ncol": len(handles),
+                 "columnspacing": 1.2}
+    else:
+        opts |= {"loc": "upper left", "bbox_to_anchor": (1.01, 1.0)}
     return ax.legend(handles, labels, **(opts | kwargs))
 
 
@@ -261,12 +288,21 @@ def draw_margin(ax: Any, t: np.ndarray, e: np.ndarray, lower: np.ndarray, upper:
         shown = np.where(dist > 0, dist, np.nan)
         plot_line(ax, t, shown, color=color, lw=1.0, label=f"{name} bound − e{suffix}"
                   if name == "upper" else f"e{suffix} − lower bound")
-        bad = np.flatnonzero(~(dist > 0))
-        if bad.size:
-            k = bad[0]
-            ax.plot([t[k]], [np.nanmin(shown) if np.isfinite(shown).any() else 1.0], "x",
-                    color=color, ms=6, label=f"{name} bound violated (t = {t[k]:.3g})")
+        mark_violation(ax, t, dist, color, f"{name} bound violated")
     log_axis(ax)
+
+
+def mark_violation(ax: Any, t: np.ndarray, dist: np.ndarray, color: str, text: str) -> None:
+    """A cross and a note at the first sample where ``dist`` is not positive, if any."""
+    bad = np.flatnonzero(~(dist > 0))
+    if not bad.size:
+        return
+    k = int(bad[0])
+    pos = dist[dist > 0]
+    at = float(pos.min()) if pos.size else 1.0
+    ax.plot([t[k]], [at], "x", color=color, ms=7, mew=1.5)
+    ax.annotate(f"{text} at t = {t[k]:.3g}", (t[k], at), xytext=(4, 4),
+                textcoords="offset points", fontsize=7, color=color)
 
 
 def draw_input(ax: Any, res: Result, control: str, applied: str, channel: int = 0,

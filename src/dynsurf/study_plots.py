@@ -2,18 +2,23 @@
 
 Every figure function takes already computed :class:`~dynsurf.results.Result` objects (or plain
 numbers) and returns a matplotlib figure; nothing here simulates or computes a metric.  The
-Agg backend is selected before pyplot is imported, so no display is ever needed.
+figures are plain :class:`matplotlib.figure.Figure` objects (no pyplot, no backend), drawn and
+saved in the style of :mod:`dynsurf.plots` (:data:`dynsurf.plots.STYLE`, applied with
+``matplotlib.rc_context``): units on every axis (the scenario's ``plant.units``), the
+saturation limits on input plots, prescribed bounds with the margin on a log scale, legends
+outside the data.  :func:`save` writes PNG (300 dpi), SVG or PDF.
 
 A figure cannot show more than a few points per pixel column, so every time series is drawn
-decimated (:func:`plot_line`): the time axis is cut into :data:`FIGURE_BINS` bins and each bin
-keeps its first minimum and its first maximum (and the series its first and last sample).
-Unlike plain striding, this keeps every peak, chattering band and kink a figure can show, and
-it is idempotent: decimating a decimated series again changes nothing, so a study may decimate
-once where the full series is (:func:`figure_series`, e.g. in a worker process) and the figure
-functions decimate again at no loss.
+decimated (:func:`plot_line`, from :mod:`dynsurf.plots`): the time axis is cut into
+:data:`FIGURE_BINS` bins and each bin keeps its first minimum and its first maximum (and the
+series its first and last sample).  Unlike plain striding, this keeps every peak, chattering
+band and kink a figure can show, and it is idempotent: decimating a decimated series again
+changes nothing, so a study may decimate once where the full series is
+(:func:`figure_series`, e.g. in a worker process) and the figure functions decimate again at
+no loss.
 
 Creating axes and their ticks is a large part of what a figure costs, so inside
-:func:`recycling` a figure that :func:`save` has written is not closed but cleared and handed
+:func:`recycling` a figure that :func:`save` has written is not dropped but cleared and handed
 out again by :func:`subplots` for the next figure of the same shape; the files are the same
 as with fresh figures.
 """
@@ -28,17 +33,35 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dynsurf.core.atomic import write_with
+from dynsurf.loops.signal_info import label
+from dynsurf.plots import (
+    DPI,
+    FIGURE_BINS,
+    FORMATS,
+    draw_bounds,
+    draw_limits,
+    draw_margin,
+    extrema_indices,
+    legend_outside,
+    log_axis,
+    mark_violation,
+    plot_line,
+    saturation_limits,
+    style,
+    time_axis,
+    title_text,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
     from dynsurf.results.result import Result
 
-#: Time bins per drawn line: at most ``2 * FIGURE_BINS + 2`` points per line, more than the
-#: pixel columns of an axis at the resolution the figures are saved with.
-FIGURE_BINS = 1500
-#: Resolution of the saved PNG files.
-DPI = 110
+__all__ = ["DPI", "FIGURE_BINS", "FORMATS", "extrema_indices", "figure_series", "plot_line",
+           "recycling", "subplots", "save", "finish", "tracking_figure", "errors_figure",
+           "inputs_figure", "sweep_figure", "mimo_outputs_figure", "mimo_errors_figure",
+           "mimo_inputs_figure", "ppc_comparison_figure"]
+
 #: zlib level of the PNG files: 1 writes several times faster than the default 6, for files
 #: about 8 % larger (measured on the study figures: mostly flat colour, which compresses well
 #: either way).
@@ -54,63 +77,14 @@ STYLES: dict[str, dict[str, Any]] = {
 
 
 def pyplot() -> Any:
-    """``matplotlib.pyplot``, with the Agg backend selected unless one was chosen already."""
+    """``matplotlib.pyplot`` with the Agg backend (for the CLI process only; figures here
+    never need pyplot)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
     return plt
-
-
-def extrema_indices(t: np.ndarray, columns: Sequence[np.ndarray],
-                    bins: int = FIGURE_BINS) -> np.ndarray:
-    """Sorted sample indices that keep every column's extremes in each of ``bins`` time bins.
-
-    Parameters
-    ----------
-    t : ndarray
-        Sample times, non-decreasing.
-    columns : sequence of ndarray
-        Series sampled at ``t``.  Per bin and column, the first sample at the bin's minimum and
-        the first at its maximum are kept (a bin whose values include nan keeps its first nan,
-        so a gap stays a gap).
-    bins : int
-        Number of equal time bins between ``t[0]`` and ``t[-1]``.
-
-    Returns
-    -------
-    ndarray of int
-        Indices into ``t``, always with the first and the last sample; every index when the
-        series has no more than ``2 * bins + 2`` samples.
-    """
-    n = int(t.size)
-    if n <= 2 * bins + 2 or not float(t[-1]) > float(t[0]):
-        return np.arange(n)
-    t0, t1 = float(t[0]), float(t[-1])
-    b = ((t - t0) * (bins / (t1 - t0))).astype(np.int64)
-    np.clip(b, 0, bins - 1, out=b)
-    starts = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
-    counts = np.diff(np.r_[starts, n])
-    keep = [np.array([0, n - 1])]
-    for col in columns:
-        x = np.ascontiguousarray(col, dtype=float)
-        for reduce in (np.minimum.reduceat, np.maximum.reduceat):
-            ext = reduce(x, starts)
-            per_sample = np.repeat(ext, counts)
-            is_ext = x == per_sample
-            if np.isnan(ext).any():
-                is_ext |= np.isnan(x) & np.isnan(per_sample)
-            hit = np.flatnonzero(is_ext)
-            hb = b[hit]
-            keep.append(hit[np.r_[True, hb[1:] != hb[:-1]]])
-    return np.unique(np.concatenate(keep))
-
-
-def plot_line(ax: Any, t: np.ndarray, x: np.ndarray, *fmt: str, **kwargs: Any) -> Any:
-    """``ax.plot(t, x, *fmt, **kwargs)`` of the series decimated by :func:`extrema_indices`."""
-    idx = extrema_indices(t, [x])
-    return ax.plot(t[idx], x[idx], *fmt, **kwargs)
 
 
 def figure_series(res: Result, names: Sequence[str], bins: int = FIGURE_BINS) -> Result:
@@ -130,8 +104,8 @@ def figure_series(res: Result, names: Sequence[str], bins: int = FIGURE_BINS) ->
                   scenario=res.scenario, settings=settings, status=res.status)
 
 
-#: Released figures per ``(rows, figsize)``, while :func:`recycling` is active.
-_POOL: dict[tuple[int, tuple[float, float]], list[tuple[Any, list[Any]]]] | None = None
+#: Released figures per ``(rows, cols, figsize)``, while :func:`recycling` is active.
+_POOL: dict[tuple[int, int, tuple[float, float]], list[tuple[Any, list[Any]]]] | None = None
 _SUBPLOT_PARAMS = ("left", "right", "bottom", "top", "wspace", "hspace")
 
 
@@ -140,8 +114,8 @@ def recycling() -> Iterator[None]:
     """Within this block, figures written by :func:`save` are reused by :func:`subplots`.
 
     A reused figure is cleared back to the state of a new one (no artists, labels, legend,
-    limits or layout of the previous figure; the colour cycle restarts), keeping only its
-    axes and their tick objects.  The pooled figures are closed when the block ends.
+    limits, scales or layout of the previous figure; the colour cycle restarts), keeping only
+    its axes and their tick objects.  The pool is emptied when the block ends.
     """
     global _POOL
     outer = _POOL
@@ -150,27 +124,34 @@ def recycling() -> Iterator[None]:
         yield
     finally:
         if outer is None:
-            plt = pyplot()
-            for figs in _POOL.values():
-                for fig, _ in figs:
-                    plt.close(fig)
             _POOL = None
 
 
-def subplots(rows: int, figsize: tuple[float, float]) -> tuple[Figure, list[Any]]:
-    """A figure of ``rows`` axes stacked with a shared time axis: ``(figure, axes)``.
+def pooled() -> int:
+    """Number of figures waiting in the pool of :func:`recycling` (0 outside it)."""
+    return sum(len(v) for v in (_POOL or {}).values())
 
-    Inside :func:`recycling` a released figure of the same shape is cleared and returned.
+
+def subplots(rows: int, figsize: tuple[float, float], cols: int = 1
+             ) -> tuple[Figure, list[Any]]:
+    """A figure of ``rows × cols`` axes sharing the time axis: ``(figure, axes)``, row-major.
+
+    The figure is a plain :class:`matplotlib.figure.Figure` (no pyplot), made in the style of
+    :data:`dynsurf.plots.STYLE`.  Inside :func:`recycling` a released figure of the same
+    shape is cleared and returned.
     """
-    key = (int(rows), (float(figsize[0]), float(figsize[1])))
+    key = (int(rows), int(cols), (float(figsize[0]), float(figsize[1])))
     free = _POOL.get(key) if _POOL is not None else None
-    if free:
-        fig, axes = free.pop()
-        _clear(fig, axes)
-        return fig, list(axes)
-    plt = pyplot()
-    fig, grid = plt.subplots(rows, 1, figsize=figsize, sharex=True, squeeze=False)
-    axes = list(grid[:, 0])
+    with style():
+        if free:
+            fig, axes = free.pop()
+            _clear(fig, axes)
+            return fig, list(axes)
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=figsize)
+        grid = fig.subplots(rows, cols, sharex=True, squeeze=False)
+    axes = list(grid.ravel())
     fig._dynsurf_pool = (key, axes)  # noqa: SLF001 - lets save() return it to the pool
     return fig, list(axes)
 
@@ -185,11 +166,14 @@ def _clear(fig: Figure, axes: Sequence[Any]) -> None:
         if ax.legend_ is not None:
             ax.legend_.remove()
         ax.set_prop_cycle(None)
+        ax.set_yscale("linear")
+        ax.set_xscale("linear")
         ax.relim()
         ax.set_autoscale_on(True)
         ax.set_xlabel("")
         ax.set_ylabel("")
-        ax.grid(False)
+        ax.set_title("")
+        ax.grid(matplotlib.rcParams["axes.grid"])
     if fig._suptitle is not None:  # noqa: SLF001 - no public way to remove a suptitle
         fig._suptitle.remove()  # noqa: SLF001
         fig._suptitle = None  # noqa: SLF001
@@ -206,57 +190,79 @@ def finish(fig: Figure, title: str, fontsize: float = 9) -> Figure:
 
     ``Figure.tight_layout`` leaves a placeholder layout engine on the figure, which makes
     ``savefig`` draw the whole figure one more time before the real draw; removing it saves
-    that pass and changes nothing drawn.
+    that pass and changes nothing drawn.  The layout makes room for the legends outside the
+    axes.
     """
-    fig.suptitle(title, fontsize=fontsize)
-    fig.tight_layout()
+    with style():
+        fig.suptitle(title_text(title), fontsize=fontsize)
+        fig.tight_layout()
     fig.set_layout_engine(None)
     return fig
 
 
+def _grid(ax: Any) -> None:
+    ax.grid(True, which="major", alpha=0.3)
+
+
 def tracking_figure(runs: Mapping[str, Result], title: str) -> Figure:
     """Reference and outputs of several runs on one axis (P1 Figs. 3, 6, 10, 13)."""
-    fig, (ax,) = subplots(1, (7.0, 3.4))
+    fig, (ax,) = subplots(1, (7.5, 3.4))
     first = next(iter(runs.values()))
-    plot_line(ax, first.t, first["y_d"], color="k", lw=1.6, alpha=0.6, label="$y_d$")
-    for label, res in runs.items():
-        plot_line(ax, res.t, res["y"], label=f"y, {label}", **_style(label))
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("y")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    with style():
+        plot_line(ax, first.t, first["y_d"], color="k", lw=1.6, alpha=0.6, label="$y_d$")
+        for lab, res in runs.items():
+            plot_line(ax, res.t, res["y"], label=f"y, {lab}", **_style(lab))
+        time_axis(ax, first.scenario)
+        ax.set_ylabel(label(first.scenario, "y"))
+        _grid(ax)
+        legend_outside(ax)
     return finish(fig, title)
 
 
 def errors_figure(runs: Mapping[str, Result], title: str) -> Figure:
     """Tracking errors ``e = y − y_d`` of several runs (P1 Figs. 4, 7, 11, 14)."""
-    fig, (ax,) = subplots(1, (7.0, 3.4))
-    for label, res in runs.items():
-        plot_line(ax, res.t, res["e"], label=label, **_style(label))
-    ax.axhline(0.0, color="k", lw=0.6)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("e")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    fig, (ax,) = subplots(1, (7.5, 3.4))
+    first = next(iter(runs.values()))
+    with style():
+        for lab, res in runs.items():
+            plot_line(ax, res.t, res["e"], label=lab, **_style(lab))
+        ax.axhline(0.0, color="k", lw=0.6)
+        time_axis(ax, first.scenario)
+        ax.set_ylabel(label(first.scenario, "e"))
+        _grid(ax)
+        legend_outside(ax)
     return finish(fig, title)
 
 
-def _v_and_u(ax: Any, res: Result, label: str, u_clip: float | None) -> None:
+def _limits_of(runs: Mapping[str, Result]) -> dict[tuple[float, float], list[str]]:
+    """The distinct saturation limits of the runs, each with the labels of its runs."""
+    out: dict[tuple[float, float], list[str]] = {}
+    for lab, res in runs.items():
+        lim = saturation_limits(res.scenario)
+        if lim is not None:
+            out.setdefault(lim, []).append(lab.split(" ")[0])
+    return out
+
+
+def _v_and_u(ax: Any, res: Result, lab: str, u_clip: float | None) -> None:
     u = res["u"]
-    plot_line(ax, res.t, u, color="0.45", lw=0.9, label=f"u (practical), {label}")
-    plot_line(ax, res.t, res["v"], color="tab:red", lw=1.1, label=f"v (saturated), {label}")
+    plot_line(ax, res.t, u, color="0.45", lw=0.9, label=f"u (practical), {lab}")
+    plot_line(ax, res.t, res["v"], color="tab:red", lw=1.1, label=f"v (saturated), {lab}")
+    draw_limits(ax, saturation_limits(res.scenario))
     if u_clip is not None and float(abs(u).max()) > u_clip:
         ax.set_ylim(-u_clip, u_clip)
         ax.text(0.01, 0.02, f"u clipped to ±{u_clip:g} (max |u| = {float(abs(u).max()):.3g})",
                 transform=ax.transAxes, fontsize=7)
-    ax.set_ylabel("u, v")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.set_ylabel(label(res.scenario, "u", "u, v"))
+    _grid(ax)
+    legend_outside(ax)
 
 
 def inputs_figure(runs: Mapping[str, Result], title: str, detail: str | None = None,
                   detail_first: bool = False, u_clip: float | None = None) -> Figure:
     """Applied inputs ``v`` of several runs, and ``v`` with ``u`` of one of them.
+
+    Every panel shows the saturation limits ``±v_max`` of its runs (dashed).
 
     Parameters
     ----------
@@ -274,19 +280,29 @@ def inputs_figure(runs: Mapping[str, Result], title: str, detail: str | None = N
         trapezoid give ``|u|`` four orders above ``v_max``).
     """
     rows = 2 if detail is not None else 1
-    fig, axes = subplots(rows, (7.0, 2.9 * rows + 0.5))
+    fig, axes = subplots(rows, (7.5, 2.9 * rows + 0.5))
     if detail is not None and detail_first:
         axes = axes[::-1]
     ax = axes[0]
-    for label, res in runs.items():
-        plot_line(ax, res.t, res["v"], label=f"v, {label}", **_style(label))
-    ax.set_ylabel("v")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    if detail is not None:
-        _v_and_u(axes[1], runs[detail], detail, u_clip)
-    for a in axes:
-        a.set_xlabel("t [s]")
+    first = next(iter(runs.values()))
+    with style():
+        for lab, res in runs.items():
+            plot_line(ax, res.t, res["v"], label=f"v, {lab}", **_style(lab))
+        limits = _limits_of(runs)
+        for k, (lim, labs) in enumerate(limits.items()):
+            lo, hi = lim
+            which = f" ({', '.join(labs)})" if len(limits) > 1 else ""
+            text = f"±v_max = {hi:g}{which}" if lo == -hi else f"limits {lo:g}, {hi:g}{which}"
+            ls = [(0, (4, 2)), (0, (1, 1.5)), (0, (6, 2, 1, 2))][k % 3]
+            ax.axhline(hi, color="0.35", ls=ls, lw=0.8, label=text)
+            ax.axhline(lo, color="0.35", ls=ls, lw=0.8)
+        ax.set_ylabel(label(first.scenario, "v"))
+        _grid(ax)
+        legend_outside(ax)
+        if detail is not None:
+            _v_and_u(axes[1], runs[detail], detail, u_clip)
+        for a in axes:
+            time_axis(a, first.scenario)
     return finish(fig, title)
 
 
@@ -294,38 +310,167 @@ def sweep_figure(v_values: Sequence[float], ours: Mapping[str, Sequence[float]],
                  paper: Mapping[str, Sequence[float]], title: str,
                  unit: str = "N") -> Figure:
     """IAE against ``v_max``: ours (solid, filled) and the paper's (dotted, open) per scheme."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    fig, (ax,) = subplots(1, (6.5, 3.6))
     marks = {"S1": ("o", 8), "S2": ("x", 7), "S3": ("^", 6), "S2-nr": ("d", 6)}
-    for label, vals in ours.items():
-        st = _style(label)
-        mk, ms = marks.get(label, ("o", 6))
-        ax.plot(v_values, vals, marker=mk, ms=ms, color=st.get("color"), lw=1.2,
-                label=f"{label} ours")
-        if label in paper:
-            ax.plot(v_values, paper[label], marker="s", mfc="none", ls=":",
-                    color=st.get("color"), lw=1.0, label=f"{label} paper")
-    ax.set_yscale("log")
-    ax.set_xticks(list(v_values))
-    ax.set_xlabel(f"v_max [{unit}]")
-    ax.set_ylabel("IAE")
-    ax.grid(True, alpha=0.3, which="both")
-    ax.legend(fontsize=7, ncol=2, loc="best")
+    with style():
+        for lab, vals in ours.items():
+            st = _style(lab)
+            mk, ms = marks.get(lab, ("o", 6))
+            ax.plot(v_values, vals, marker=mk, ms=ms, color=st.get("color"), lw=1.2,
+                    label=f"{lab} ours")
+            if lab in paper:
+                ax.plot(v_values, paper[lab], marker="s", mfc="none", ls=":",
+                        color=st.get("color"), lw=1.0, label=f"{lab} paper")
+        log_axis(ax)
+        ax.set_xticks(list(v_values))
+        ax.set_xlabel(f"v_max [{unit}]" if unit else "v_max")
+        ax.set_ylabel("IAE")
+        ax.grid(True, alpha=0.3, which="both")
+        legend_outside(ax)
     return finish(fig, title)
 
 
-def save(fig: Figure, path: Path, dpi: int = DPI) -> Path:
-    """Write a figure as PNG (zlib level :data:`PNG_COMPRESS_LEVEL`) and release it.
+# ----------------------------------------------------------------------------- P2 (MIMO)
+def _subsystems(res: Result) -> int:
+    j = 0
+    while f"e{j + 1}" in res.names:
+        j += 1
+    return j
 
-    Released means closed, or, inside :func:`recycling` and for a figure of
-    :func:`subplots`, returned to the pool: the figure must not be used after this call.
+
+def mimo_outputs_figure(res: Result, title: str) -> Figure:
+    """Every subsystem's output and reference (P2 Figs. 2–4)."""
+    m = _subsystems(res)
+    fig, axes = subplots(m, (7.5, 2.1 * m + 0.7))
+    with style():
+        for j, ax in enumerate(axes, start=1):
+            plot_line(ax, res.t, res[f"y_d{j}"], color="k", lw=1.4, alpha=0.6,
+                      label=f"y{j}d (reference)")
+            plot_line(ax, res.t, res[f"y{j}"], color="tab:blue", lw=1.1, label=f"y{j}")
+            ax.set_ylabel(label(res.scenario, f"y{j}"))
+            _grid(ax)
+            legend_outside(ax)
+        time_axis(axes[-1], res.scenario)
+    return finish(fig, title, fontsize=8)
+
+
+def mimo_errors_figure(res: Result, title: str) -> Figure:
+    """Errors within their prescribed bounds (left) and each bound's distance, log (right).
+
+    P2 Figs. 5–7 (9–11 without PPC, whose bounds are still evaluated).  The right column
+    shows what PPC is about: the steady-state margin, invisible next to the initial bounds on
+    a linear axis.
     """
-    write_with(path, lambda fh: fig.savefig(fh, format="png", dpi=dpi,
-                                            pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL}))
-    pooled = getattr(fig, "_dynsurf_pool", None)
-    if _POOL is not None and pooled is not None:
-        key, axes = pooled
-        _POOL.setdefault(key, []).append((fig, axes))
+    m = _subsystems(res)
+    fig, axes = subplots(m, (10.0, 2.1 * m + 0.7), cols=2)
+    with style():
+        for j in range(1, m + 1):
+            left, right = axes[2 * (j - 1)], axes[2 * (j - 1) + 1]
+            e = res[f"e{j}"]
+            plot_line(left, res.t, e, color="tab:blue", lw=1.1, label="e_j")
+            if f"upper{j}" in res.names:
+                lo, hi = res[f"lower{j}"], res[f"upper{j}"]
+                draw_bounds(left, res.t, lo, hi)
+                draw_margin(right, res.t, e, lo, hi, suffix="_j")
+            left.set_ylabel(label(res.scenario, f"e{j}"))
+            right.set_ylabel(label(res.scenario, f"margin{j}", f"distance, j = {j}"))
+            for a in (left, right):
+                _grid(a)
+            if j == 1:
+                legend_outside(left, "top")
+                legend_outside(right, "top")
+        time_axis(axes[-2], res.scenario)
+        time_axis(axes[-1], res.scenario)
+    return finish(fig, title, fontsize=8)
+
+
+def mimo_inputs_figure(res: Result, title: str) -> Figure:
+    """Every subsystem's controller output ``v_j`` and hysteresis output ``u_j`` (P2 Fig. 8),
+    with the saturation limits of a chain that has them."""
+    from dynsurf.plots import draw_input
+
+    m = _subsystems(res)
+    fig, axes = subplots(m, (7.5, 2.1 * m + 0.7))
+    with style():
+        for j, ax in enumerate(axes, start=1):
+            draw_input(ax, res, f"v{j}", f"u{j}", channel=j - 1)
+            ax.set_ylabel(label(res.scenario, f"v{j}", f"v{j}, u{j}"))
+            _grid(ax)
+            legend_outside(ax)
+        time_axis(axes[-1], res.scenario)
+    return finish(fig, title, fontsize=8)
+
+
+def ppc_comparison_figure(on: Result, off: Result, title: str) -> Figure:
+    """Errors with and without PPC within the bounds (left) and their margins, log (right).
+
+    The margin is the distance to the nearer bound (``margin{j}``, negative outside); a run
+    that leaves the bounds shows a gap and a cross at its first violation.
+    """
+    m = _subsystems(on)
+    longer = off if off.t[-1] >= on.t[-1] else on
+    fig, axes = subplots(m, (10.0, 2.1 * m + 0.7), cols=2)
+    with style():
+        for j in range(1, m + 1):
+            left, right = axes[2 * (j - 1)], axes[2 * (j - 1) + 1]
+            plot_line(left, on.t, on[f"e{j}"], color="tab:blue", lw=1.1, label="e_j with PPC")
+            plot_line(left, off.t, off[f"e{j}"], color="tab:orange", lw=1.0,
+                      label="e_j without PPC")
+            draw_bounds(left, longer.t, longer[f"lower{j}"], longer[f"upper{j}"], "bounds")
+            for res, color, what in ((on, "tab:blue", "with"), (off, "tab:orange", "without")):
+                mg = res[f"margin{j}"]
+                plot_line(right, res.t, np.where(mg > 0, mg, np.nan), color=color, lw=1.0,
+                          label=f"margin {what} PPC")
+                mark_violation(right, res.t, mg, color, "leaves the bounds")
+            log_axis(right)
+            left.set_ylabel(label(on.scenario, f"e{j}"))
+            right.set_ylabel(label(on.scenario, f"margin{j}", f"margin, j = {j}"))
+            for a in (left, right):
+                _grid(a)
+            if j == 1:
+                legend_outside(left, "top")
+                legend_outside(right, "top")
+        time_axis(axes[-2], on.scenario)
+        time_axis(axes[-1], on.scenario)
+    return finish(fig, title, fontsize=8)
+
+
+# ----------------------------------------------------------------------------- files
+def save(fig: Figure, path: Path, dpi: int = DPI, fmt: str = "png") -> Path:
+    """Write a figure as PNG, SVG or PDF and release it; return the path written.
+
+    Parameters
+    ----------
+    fig : Figure
+        The figure (not to be used after this call: it is dropped, or, inside
+        :func:`recycling` and for a figure of :func:`subplots`, returned to the pool).
+    path : Path
+        Target; its suffix is replaced by ``.<fmt>``.
+    dpi : int
+        Resolution of a PNG (default :data:`DPI`); vector formats keep their vectors.
+    fmt : {"png", "svg", "pdf"}
+        File format.  PNG uses zlib level :data:`PNG_COMPRESS_LEVEL`; SVG and PDF carry no
+        creation date, so the same figure writes the same bytes.
+
+    Raises
+    ------
+    ValueError
+        ``fmt`` is not one of :data:`dynsurf.plots.FORMATS`.
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"figure format must be one of {', '.join(FORMATS)} (got {fmt!r})")
+    target = Path(path).with_suffix(f".{fmt}")
+    opts: dict[str, Any] = {"format": fmt, "dpi": dpi}
+    if fmt == "png":
+        opts["pil_kwargs"] = {"compress_level": PNG_COMPRESS_LEVEL}
+    elif fmt == "svg":
+        opts["metadata"] = {"Date": None}
     else:
-        pyplot().close(fig)
-    return path
+        opts["metadata"] = {"CreationDate": None, "ModDate": None}
+    with style():
+        write_with(target, lambda fh: fig.savefig(fh, **opts))
+    pooled_fig = getattr(fig, "_dynsurf_pool", None)
+    if _POOL is not None and pooled_fig is not None:
+        key, axes = pooled_fig
+        _POOL.setdefault(key, []).append((fig, axes))
+    return target

@@ -726,8 +726,11 @@ def _fv(v: Any) -> str:
 
 
 # ----------------------------------------------------------------------------- figures
-def figures(outs: Outcomes, fig_dir: Path) -> list[Path]:
-    """PNG figures in the style of P1 Figs. 3–15, plus IAE-versus-v_max plots (Tables 3–4)."""
+def figures(outs: Outcomes, fig_dir: Path, fmt: str = "png") -> list[Path]:
+    """Figures in the style of P1 Figs. 3–15, plus IAE-versus-v_max plots (Tables 3–4).
+
+    ``fmt`` is the file format: ``"png"``, ``"svg"`` or ``"pdf"`` (:func:`study_plots.save`).
+    """
     files: list[Path] = []
     with sp.recycling():
         for case in CASES:
@@ -743,16 +746,16 @@ def figures(outs: Outcomes, fig_dir: Path) -> list[Path]:
             f_tr, f_er, f_in = FIGURES[case]
             desc = sc.scenario.description
             files.append(sp.save(sp.tracking_figure(runs, f"cf. P1 Fig. {f_tr}: {desc}"),
-                                 fig_dir / f"fig{f_tr:02d}_{case}_tracking.png"))
+                                 fig_dir / f"fig{f_tr:02d}_{case}_tracking.png", fmt=fmt))
             files.append(sp.save(sp.errors_figure(runs, f"cf. P1 Fig. {f_er}: tracking errors, "
                                                         f"{case}"),
-                                 fig_dir / f"fig{f_er:02d}_{case}_errors.png"))
+                                 fig_dir / f"fig{f_er:02d}_{case}_errors.png", fmt=fmt))
             robot = sc.plant.order == 4  # the flexible joint (P1 Fig. 12 shows S1 first)
             detail = next((k for k in runs if k.startswith("S1" if robot else "S2")), None)
             clip = 4.0 * max(o.spec.v_max for o in outs.all if o.spec.case == case)
             fig = sp.inputs_figure(runs, f"cf. P1 Fig. {f_in}: inputs, {case}", detail=detail,
                                    detail_first=robot, u_clip=clip)
-            files.append(sp.save(fig, fig_dir / f"fig{f_in:02d}_{case}_inputs.png"))
+            files.append(sp.save(fig, fig_dir / f"fig{f_in:02d}_{case}_inputs.png", fmt=fmt))
             sweep = [float(v) for v in sc.study.get("v_max_sweep", [])]
             if "sweep_table" in sc.study and len(sweep) > 1:
                 ours = {s: [_q(outs.get(case, s, v), "IAE") for v in sweep]
@@ -766,7 +769,7 @@ def figures(outs: Outcomes, fig_dir: Path) -> list[Path]:
                                                      + (" (paper's S2 typo corrected)"
                                                         if "sweep_IAE_corrected" in sc.paper
                                                         else "")),
-                                     fig_dir / f"table{num}_{case}_sweep.png"))
+                                     fig_dir / f"table{num}_{case}_sweep.png", fmt=fmt))
     return files
 
 
@@ -784,7 +787,7 @@ def default_workers() -> int:
 
 
 def reproduce(out: Path, progress: Progress | None = None, *, quick: bool = False,
-              workers: int | None = None) -> StudyOutput:
+              workers: int | None = None, fmt: str = "png") -> StudyOutput:
     """Run the whole P1 study and write its outputs under ``out/chen2016/``.
 
     Parameters
@@ -799,6 +802,8 @@ def reproduce(out: Path, progress: Progress | None = None, *, quick: bool = Fals
     workers : int, optional
         Worker processes (default :func:`default_workers`, or 1 in quick mode; 1 runs in
         this process).
+    fmt : {"png", "svg", "pdf"}
+        Format of the figure files.
 
     Returns
     -------
@@ -819,7 +824,7 @@ def reproduce(out: Path, progress: Progress | None = None, *, quick: bool = Fals
                             progress=progress))
     t_runs = time.perf_counter() - t0
     files = [f for o in outs.all for f in o.files]
-    files += figures(outs, fig_dir)
+    files += figures(outs, fig_dir, fmt=fmt)
     claims = check_claims(outs)
     finds = findings(outs)
     n_bad = sum(not o.ok for o in outs.all)

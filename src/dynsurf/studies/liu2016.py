@@ -184,82 +184,40 @@ def save_run(scheme: str, res: Result, runs_dir: Path) -> list[Path]:
 
 
 # ----------------------------------------------------------------------------- figures
-#: Resolution of the PNG figures.
-FIGURE_DPI = 100
-
-
 def _title(scheme: str, res: Result) -> str:
     tail = "" if res.ok else f"  [{res.status.message}]"
     return f"{scheme}{tail}"
 
 
-def figures(runs: dict[str, Result], fig_dir: Path) -> list[Path]:
-    """PNG figures in the style of P2 Figs. 2–11 for every run, plus PPC on/off comparisons.
+def figures(runs: dict[str, Result], fig_dir: Path, fmt: str = "png") -> list[Path]:
+    """Figures in the style of P2 Figs. 2–11 for every run, plus PPC on/off comparisons.
 
-    Every line is drawn decimated by :func:`dynsurf.study_plots.plot_line` (each time bin
-    keeps its extremes), from the full-resolution runs.
+    Drawn by :mod:`dynsurf.study_plots` (each line decimated, each time bin keeping its
+    extremes) from the full-resolution runs; ``fmt`` is ``"png"``, ``"svg"`` or ``"pdf"``.
     """
     from dynsurf import study_plots as sp
 
-    line = sp.plot_line
     files: list[Path] = []
-
-    def panels(m: int) -> tuple[Any, list[Any]]:
-        return sp.subplots(m, (7.0, 2.1 * m + 0.6))
-
-    def save(fig: Any, axes: Any, title: str, name: str) -> None:
-        for ax in axes:
-            ax.legend(loc="best", fontsize=7)
-            ax.grid(True, alpha=0.3)
-        axes[-1].set_xlabel("t [s]")
-        sp.finish(fig, title, fontsize=8)
-        files.append(sp.save(fig, fig_dir / name, dpi=FIGURE_DPI))
-
     with sp.recycling():
         for scheme, res in runs.items():
-            m = _n_subsystems(res)
-            t = res.t
-            fig, axes = panels(m)
-            for j, ax in enumerate(axes, start=1):
-                line(ax, t, res[f"y{j}"], lw=1.1, label=f"y{j}")
-                line(ax, t, res[f"y_d{j}"], "--", lw=1.0, label=f"y{j}d")
-                ax.set_ylabel(f"subsystem {j}")
-            save(fig, axes, f"cf. P2 Figs. 2-4, outputs and references: {_title(scheme, res)}",
-                 f"{scheme}_outputs.png")
-
-            fig, axes = panels(m)
-            for j, ax in enumerate(axes, start=1):
-                line(ax, t, res[f"e{j}"], lw=1.1, label=f"e{j}")
-                line(ax, t, res[f"upper{j}"], "r--", lw=0.9, label="upper bound")
-                line(ax, t, res[f"lower{j}"], "k--", lw=0.9, label="lower bound")
-                ax.set_ylabel(f"e{j}")
+            title = _title(scheme, res)
+            files.append(sp.save(sp.mimo_outputs_figure(
+                res, f"cf. P2 Figs. 2-4, outputs and references: {title}"),
+                fig_dir / f"{scheme}_outputs.png", fmt=fmt))
             figs = "5-7" if "noppc" not in scheme else "9-11"
-            save(fig, axes, f"cf. P2 Figs. {figs}, errors and prescribed bounds: "
-                            f"{_title(scheme, res)}", f"{scheme}_errors.png")
-
-            fig, axes = panels(m)
-            for j, ax in enumerate(axes, start=1):
-                line(ax, t, res[f"v{j}"], lw=1.0, label=f"v{j} (controller output)")
-                line(ax, t, res[f"u{j}"], lw=0.8, alpha=0.8, label=f"u{j} (hysteresis output)")
-                ax.set_ylabel(f"subsystem {j}")
-            save(fig, axes, f"cf. P2 Fig. 8, control inputs: {_title(scheme, res)}",
-                 f"{scheme}_inputs.png")
-
+            files.append(sp.save(sp.mimo_errors_figure(
+                res, f"cf. P2 Figs. {figs}, errors and prescribed bounds: {title}"),
+                fig_dir / f"{scheme}_errors.png", fmt=fmt))
+            files.append(sp.save(sp.mimo_inputs_figure(
+                res, f"cf. P2 Fig. 8, control inputs: {title}"),
+                fig_dir / f"{scheme}_inputs.png", fmt=fmt))
         for base in ("liu2016", "liu2016-corrected"):
             on, off = runs.get(base), runs.get(f"{base}-noppc")
             if on is None or off is None:
                 continue
-            m = _n_subsystems(on)
-            fig, axes = panels(m)
-            longer = off if off.t[-1] >= on.t[-1] else on
-            for j, ax in enumerate(axes, start=1):
-                line(ax, on.t, on[f"e{j}"], lw=1.1, label=f"e{j} with PPC")
-                line(ax, off.t, off[f"e{j}"], lw=1.0, label=f"e{j} without PPC")
-                line(ax, longer.t, longer[f"upper{j}"], "r--", lw=0.8, label="bounds")
-                line(ax, longer.t, longer[f"lower{j}"], "r--", lw=0.8)
-                ax.set_ylabel(f"e{j}")
-            save(fig, axes, f"cf. P2 Figs. 9-11, errors with and without PPC: {base}",
-                 f"{base}_ppc_vs_noppc.png")
+            files.append(sp.save(sp.ppc_comparison_figure(
+                on, off, f"cf. P2 Figs. 9-11, errors with and without PPC: {base}"),
+                fig_dir / f"{base}_ppc_vs_noppc.png", fmt=fmt))
     return files
 
 
@@ -270,8 +228,8 @@ def warm_up(sc: Scenario) -> None:
                          "simulation.record_every": 1}), on_failure="ignore")
 
 
-def reproduce(out: Path, progress: Progress | None = None, quick: bool = False
-              ) -> StudyOutput:
+def reproduce(out: Path, progress: Progress | None = None, quick: bool = False,
+              fmt: str = "png") -> StudyOutput:
     """Run the four variants, write figures, time series and the table under ``out/liu2016``.
 
     Parameters
@@ -282,6 +240,8 @@ def reproduce(out: Path, progress: Progress | None = None, quick: bool = False
         Called with one line after each run.
     quick : bool
         Test mode: :data:`QUICK_T_FINAL` s at ``dt = QUICK_DT``.
+    fmt : {"png", "svg", "pdf"}
+        Format of the figure files.
 
     Returns
     -------
@@ -302,7 +262,7 @@ def reproduce(out: Path, progress: Progress | None = None, quick: bool = False
         files += save_run(scheme, res, root / "runs")
         if progress is not None:
             progress(f"{STUDY} {scheme}: {res.status.message}")
-    files += figures(runs, root / "figures")
+    files += figures(runs, root / "figures", fmt=fmt)
     text = table_text(rows)
     files.append(write_text(root / "table.txt", text + "\n"))
     return StudyOutput(rows=rows, text=text, files=files)
