@@ -94,6 +94,7 @@ def _pixels(fig) -> np.ndarray:
     lambda runs: sp.tracking_figure(runs, "tracking"),
     lambda runs: sp.errors_figure(runs, "errors"),
     lambda runs: sp.inputs_figure(runs, "inputs", detail="S1", detail_first=True, u_clip=20.0),
+    lambda runs: sp.sweep_figure([10.0, 14.0], {"S1": [0.1, 0.2]}, {"S1": [0.15, 0.3]}, "sw"),
 ])
 def test_a_recycled_figure_draws_the_same_pixels_as_a_fresh_one(draw, tmp_path):
     first = {"S1": _run(0.0), "S2": _run(0.5), "S3": _run(1.0), "A": _run(0.2)}
@@ -103,18 +104,112 @@ def test_a_recycled_figure_draws_the_same_pixels_as_a_fresh_one(draw, tmp_path):
     with sp.recycling():
         fig_a = draw(first)
         sp.save(fig_a, tmp_path / "a.png")
+        assert sp.pooled() == 1
         fig_b = draw(second)
         assert fig_b is fig_a  # the saved figure was reused, not a new one
         assert np.array_equal(_pixels(fig_b), fresh)
         sp.save(fig_b, tmp_path / "b.png")
-    assert not sp.pyplot().fignum_exists(fig_a.number)  # pooled figures closed at the end
+    assert sp.pooled() == 0  # the pool is emptied at the end
     assert (tmp_path / "b.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_without_recycling_save_closes_the_figure(tmp_path):
-    fig = sp.errors_figure({"S1": _run(0.0)}, "errors")
-    sp.save(fig, tmp_path / "e.png")
-    assert not sp.pyplot().fignum_exists(fig.number)
-    fig2 = sp.errors_figure({"S1": _run(0.0)}, "errors")
-    assert fig2 is not fig
-    sp.pyplot().close(fig2)
+def _mimo(seed: float, n: int = 20_001, violate: bool = False) -> Result:
+    t = np.linspace(0.0, 5.0, n)
+    cols, names = [], []
+    for j in (1, 2):
+        rho = 9.0 * np.exp(-2.0 * t) + 0.3
+        e = 0.5 * rho * np.cos(3 * t + seed + j)
+        if violate and j == 2:
+            e = e + 0.6 * t
+        lower, upper = -0.5 * rho, rho
+        margin = np.minimum(e - lower, upper - e)
+        v = np.sin(5 * t)
+        for name, x in (("y", e), ("y_d", 0 * t), ("e", e), ("lower", lower),
+                        ("upper", upper), ("margin", margin), ("v", v), ("u", 3 * v)):
+            cols.append(x)
+            names.append(f"{name}{j}")
+    return Result(t=t, data=np.column_stack(cols), names=names, scenario={}, settings={})
+
+
+@pytest.mark.parametrize("draw", [
+    lambda r: sp.mimo_outputs_figure(r["on"], "outputs"),
+    lambda r: sp.mimo_errors_figure(r["on"], "errors"),
+    lambda r: sp.mimo_inputs_figure(r["on"], "inputs"),
+    lambda r: sp.ppc_comparison_figure(r["on"], r["off"], "ppc"),
+])
+def test_mimo_figures_recycle_to_the_same_pixels(draw, tmp_path):
+    a = {"on": _mimo(0.0), "off": _mimo(0.3, violate=True)}
+    b = {"on": _mimo(1.0, violate=True), "off": _mimo(1.5)}
+    fresh = _pixels(draw(b))
+    with sp.recycling():
+        fig = draw(a)
+        sp.save(fig, tmp_path / "a.png")
+        again = draw(b)
+        assert again is fig
+        assert np.array_equal(_pixels(again), fresh)
+
+
+def test_errors_figure_draws_each_bounds_distance_on_a_log_axis():
+    fig = sp.mimo_errors_figure(_mimo(0.0, violate=True), "errors")
+    left, right = fig.axes[0], fig.axes[1]
+    assert left.get_yscale() == "linear" and right.get_yscale() == "log"
+    # the steady-state distance (0.3 to 0.45 here) is within the right axis' range
+    lo, hi = right.get_ylim()
+    assert lo < 0.3 and hi > 5
+    # subsystem 2 leaves its upper bound: its distance panel marks it
+    notes = [t.get_text() for t in fig.axes[3].texts]
+    assert any("upper bound violated at t =" in n for n in notes), notes
+
+
+def test_inputs_figure_shows_each_runs_saturation_limits():
+    runs = {"S1": _run(0.0), "S2": _run(0.5)}
+    for res, vmax in zip(runs.values(), (75.0, 294.0), strict=True):
+        res.scenario = {"actuator": {"type": "saturation", "v_max": vmax, "v_min": None}}
+    fig = sp.inputs_figure(runs, "inputs")
+    flat = [np.asarray(line.get_ydata(), dtype=float) for line in fig.axes[0].lines]
+    levels = sorted({float(y[0]) for y in flat if y.size == 2 and y[0] == y[1]})
+    assert levels == [-294.0, -75.0, 75.0, 294.0]
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert "±v_max = 75 (S1)" in labels and "±v_max = 294 (S2)" in labels
+
+
+@pytest.mark.parametrize("fmt, magic", [("png", b"\x89PNG"), ("svg", b"<?xml"),
+                                        ("pdf", b"%PDF")])
+def test_save_writes_the_requested_format(fmt, magic, tmp_path):
+    path = sp.save(sp.errors_figure({"S1": _run(0.0)}, "errors"), tmp_path / "e.png", fmt=fmt)
+    assert path == tmp_path / f"e.{fmt}"
+    assert path.read_bytes()[: len(magic)] == magic
+    if fmt != "png":  # vector files carry no date: the same figure writes the same bytes
+        again = sp.save(sp.errors_figure({"S1": _run(0.0)}, "errors"), tmp_path / "f", fmt=fmt)
+        assert again.read_bytes() == path.read_bytes()
+
+
+def test_png_files_are_300_dpi(tmp_path):
+    from PIL import Image
+
+    path = sp.save(sp.errors_figure({"S1": _run(0.0)}, "errors"), tmp_path / "e.png")
+    with Image.open(path) as im:
+        assert round(im.info["dpi"][0]) == sp.DPI == 300
+        assert im.size[0] >= 7.5 * 300 * 0.9
+
+
+def test_save_refuses_an_unknown_format(tmp_path):
+    with pytest.raises(ValueError, match="one of png, svg, pdf.*'jpg'"):
+        sp.save(sp.errors_figure({"S1": _run(0.0)}, "errors"), tmp_path / "e", fmt="jpg")
+
+
+def test_study_figures_do_not_touch_pyplot_or_the_backend(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import sys, matplotlib; import numpy as np; "
+            "from dynsurf import study_plots as sp; from dynsurf.results.result import Result; "
+            "t = np.linspace(0, 1, 100); "
+            "r = Result(t=t, data=np.column_stack([t, t, 0*t, t, t]), "
+            "names=['y', 'y_d', 'e', 'u', 'v'], scenario={}, settings={}); "
+            "sp.save(sp.tracking_figure({'S1': r}, 'x'), __import__('pathlib').Path(sys.argv[1])); "
+            "print('matplotlib.pyplot' in sys.modules, matplotlib.rcParams._get('backend'))")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "f.png")],
+                         capture_output=True, text=True, check=True).stdout.split()
+    assert out[0] == "False"  # pyplot never imported
+    assert (tmp_path / "f.png").stat().st_size > 1000

@@ -60,6 +60,7 @@ STYLE: dict[str, Any] = {
     "pdf.fonttype": 42,  # TrueType in PDF: text stays text, editable by journals
     "ps.fonttype": 42,
     "svg.fonttype": "path",  # SVG renders the same everywhere, without the fonts installed
+    "svg.hashsalt": "dynsurf",  # fixed element ids: the same figure writes the same SVG
 }
 
 #: Line colours of the paired signals of one panel.
