@@ -301,8 +301,7 @@ def inputs_figure(runs: Mapping[str, Result], title: str, detail: str | None = N
         legend_outside(ax)
         if detail is not None:
             _v_and_u(axes[1], runs[detail], detail, u_clip)
-        for a in axes:
-            time_axis(a, first.scenario)
+        time_axis(fig.axes[-1], first.scenario)  # the bottom axis (the time axis is shared)
     return finish(fig, title)
 
 
