@@ -206,3 +206,15 @@ def test_mimo_plot_draws_bounds_and_a_log_margin():
     assert m_ax.get_yscale() == "log"
     assert v_ax.get_legend_handles_labels()[1] == ["v1 (controller output)",
                                                    "u1 (hysteresis output)"]
+
+
+def test_an_input_far_beyond_the_saturation_is_clipped_with_a_note():
+    t = np.linspace(0.0, 1.0, 201)
+    u = np.where(np.abs(t - 0.5) < 0.01, 1e5, np.sin(t))  # a trapezoid corner
+    v = np.clip(u, -14.0, 14.0)
+    res = Result(t=t, data=np.column_stack([0 * t, 0 * t, 0 * t, u, v]),
+                 names=["y", "y_d", "e", "u", "v"], settings={},
+                 scenario={"actuator": {"type": "saturation", "v_max": 14.0}})
+    ax = res.plot("u").axes[0]
+    assert ax.get_ylim() == (-56.0, 56.0)
+    assert any("u clipped to ±56 (max |u| = 1e+05)" in t.get_text() for t in ax.texts)

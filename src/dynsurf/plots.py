@@ -37,8 +37,12 @@ if TYPE_CHECKING:  # pragma: no cover
 FIGURE_BINS = 1500
 #: Resolution of saved raster (PNG) files.
 DPI = 300
-#: Figure formats :func:`dynsurf.study_plots.save` writes.
+#: Figure formats :func:`savefig` writes.
 FORMATS = ("png", "svg", "pdf")
+#: zlib level of the PNG files: 1 writes several times faster than the default 6, for files
+#: about 8 % larger (measured on the study figures: mostly flat colour, which compresses well
+#: either way).
+PNG_COMPRESS_LEVEL = 1
 
 #: The rc parameters of every dynsurf figure, applied with ``matplotlib.rc_context``.
 STYLE: dict[str, Any] = {
@@ -92,12 +96,34 @@ def new_figure(figsize: tuple[float, float]) -> Figure:
     return Figure(figsize=figsize)
 
 
-def release(fig: Figure) -> None:
-    """Forget a figure of :func:`new_figure` (close it in pyplot if pyplot holds it)."""
-    if "matplotlib.pyplot" in sys.modules:
-        import matplotlib.pyplot as plt
+def check_format(fmt: str) -> str:
+    """``fmt`` if it is a figure format :func:`savefig` writes; a one-line error otherwise."""
+    if fmt not in FORMATS:
+        raise ValueError(f"figure format must be one of {', '.join(FORMATS)} (got {fmt!r})")
+    return fmt
 
-        plt.close(fig)  # a no-op for a figure pyplot does not hold
+
+def savefig(fig: Figure, target: Any, fmt: str = "png", dpi: int = DPI) -> None:
+    """Write ``fig`` to a path or binary file in the dynsurf style, as PNG, SVG or PDF.
+
+    PNG is written at ``dpi`` with zlib level :data:`PNG_COMPRESS_LEVEL`; SVG and PDF carry
+    no creation date (and SVG fixed element ids), so the same figure writes the same bytes.
+
+    Raises
+    ------
+    ValueError
+        ``fmt`` is not one of :data:`FORMATS` (one line naming the allowed ones).
+    """
+    check_format(fmt)
+    opts: dict[str, Any] = {"format": fmt, "dpi": dpi}
+    if fmt == "png":
+        opts["pil_kwargs"] = {"compress_level": PNG_COMPRESS_LEVEL}
+    elif fmt == "svg":
+        opts["metadata"] = {"Date": None}
+    else:
+        opts["metadata"] = {"CreationDate": None, "ModDate": None}
+    with style():
+        fig.savefig(target, **opts)
 
 
 # ----------------------------------------------------------------------------- decimation
@@ -322,7 +348,9 @@ def draw_input(ax: Any, res: Result, control: str, applied: str, channel: int = 
     channel : int
         Input channel (0-based) whose saturation limits are drawn.
     clip : float, optional
-        Limit of the vertical axis when ``|control|`` exceeds it.
+        Limit of the vertical axis when ``|control|`` exceeds it.  Default: four times the
+        saturation level when ``|control|`` exceeds it twentyfold (P1's trapezoid corners
+        give ``|u|`` four orders above ``v_max``), else none.
     suffix : str
         Appended to the legend labels (e.g. the scheme).
     """
@@ -334,8 +362,12 @@ def draw_input(ax: Any, res: Result, control: str, applied: str, channel: int = 
         if sig in res.names:
             plot_line(ax, res.t, res[sig], color=colors[sig], lw=0.9 if sig == control else 1.1,
                       label=f"{sig} ({names[sig]}){suffix}")
-    draw_limits(ax, saturation_limits(res.scenario, channel))
+    limits = saturation_limits(res.scenario, channel)
+    draw_limits(ax, limits)
     if control in res.names:
+        level = max(abs(limits[0]), abs(limits[1])) if limits is not None else None
+        if clip is None and level and float(np.nanmax(np.abs(res[control]))) > 20 * level:
+            clip = 4 * level
         clip_note(ax, res[control], clip, control)
 
 

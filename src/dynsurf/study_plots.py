@@ -38,6 +38,8 @@ from dynsurf.plots import (
     DPI,
     FIGURE_BINS,
     FORMATS,
+    PNG_COMPRESS_LEVEL,
+    check_format,
     draw_bounds,
     draw_limits,
     draw_margin,
@@ -47,6 +49,7 @@ from dynsurf.plots import (
     mark_violation,
     plot_line,
     saturation_limits,
+    savefig,
     style,
     time_axis,
     title_text,
@@ -57,15 +60,11 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from dynsurf.results.result import Result
 
-__all__ = ["DPI", "FIGURE_BINS", "FORMATS", "extrema_indices", "figure_series", "plot_line",
+__all__ = ["DPI", "FIGURE_BINS", "FORMATS", "PNG_COMPRESS_LEVEL", "extrema_indices",
+           "figure_series", "plot_line",
            "recycling", "subplots", "save", "finish", "tracking_figure", "errors_figure",
            "inputs_figure", "sweep_figure", "mimo_outputs_figure", "mimo_errors_figure",
            "mimo_inputs_figure", "ppc_comparison_figure"]
-
-#: zlib level of the PNG files: 1 writes several times faster than the default 6, for files
-#: about 8 % larger (measured on the study figures: mostly flat colour, which compresses well
-#: either way).
-PNG_COMPRESS_LEVEL = 1
 
 #: Line styles per scheme label, so a scheme looks the same in every figure.
 STYLES: dict[str, dict[str, Any]] = {
@@ -456,18 +455,8 @@ def save(fig: Figure, path: Path, dpi: int = DPI, fmt: str = "png") -> Path:
     ValueError
         ``fmt`` is not one of :data:`dynsurf.plots.FORMATS`.
     """
-    if fmt not in FORMATS:
-        raise ValueError(f"figure format must be one of {', '.join(FORMATS)} (got {fmt!r})")
-    target = Path(path).with_suffix(f".{fmt}")
-    opts: dict[str, Any] = {"format": fmt, "dpi": dpi}
-    if fmt == "png":
-        opts["pil_kwargs"] = {"compress_level": PNG_COMPRESS_LEVEL}
-    elif fmt == "svg":
-        opts["metadata"] = {"Date": None}
-    else:
-        opts["metadata"] = {"CreationDate": None, "ModDate": None}
-    with style():
-        write_with(target, lambda fh: fig.savefig(fh, **opts))
+    target = Path(path).with_suffix(f".{check_format(fmt)}")
+    write_with(target, lambda fh: savefig(fig, fh, fmt=fmt, dpi=dpi))
     pooled_fig = getattr(fig, "_dynsurf_pool", None)
     if _POOL is not None and pooled_fig is not None:
         key, axes = pooled_fig
