@@ -326,8 +326,6 @@ class ExprPlant(_Strict):
     def _check(self) -> ExprPlant:
         from dynsurf.plants.expr import check_name
 
-        _check_units(self.units, ["t", *self.states, *self.inputs], "plant")
-
         seen: dict[str, str] = {}
         for group in ("states", "inputs", "params"):
             for name in getattr(self, group):
@@ -336,6 +334,7 @@ class ExprPlant(_Strict):
                     raise ValueError(f"plant.{group}: name {name!r} is already declared in "
                                      f"plant.{seen[name]}")
                 seen[name] = group
+        _check_units(self.units, ["t", *self.states, *self.inputs], "plant")
         nx = len(self.states)
         if len(self.x0) != nx:
             raise ValueError(f"plant.x0 needs one value per state ({nx}, got {len(self.x0)})")
