@@ -213,3 +213,28 @@ def test_study_figures_do_not_touch_pyplot_or_the_backend(tmp_path):
                          capture_output=True, text=True, check=True).stdout.split()
     assert out[0] == "False"  # pyplot never imported
     assert (tmp_path / "f.png").stat().st_size > 1000
+
+
+def test_the_studies_write_their_figures_in_the_requested_format(tmp_path):
+    import inspect
+
+    from dynsurf.studies import chen2016, liu2016
+
+    for mod in (chen2016, liu2016):  # what `dynsurf reproduce --format` passes on
+        assert inspect.signature(mod.reproduce).parameters["fmt"].default == "png"
+        assert inspect.signature(mod.figures).parameters["fmt"].default == "png"
+    runs = {"liu2016": _mimo(0.0), "liu2016-noppc": _mimo(0.4, violate=True)}
+    files = liu2016.figures(runs, tmp_path, fmt="svg")
+    assert sorted(f.name for f in files) == sorted(
+        [f"{s}_{k}.svg" for s in runs for k in ("outputs", "errors", "inputs")]
+        + ["liu2016_ppc_vs_noppc.svg"])
+    assert all(f.read_bytes()[:5] == b"<?xml" for f in files)
+    assert not list(tmp_path.glob("*.png"))
+
+
+def test_sweep_figure_labels_units():
+    fig = sp.sweep_figure([10.0, 14.0], {"S1": [0.1, 0.2]}, {}, "sweep", unit="N",
+                          iae_unit="m·s")
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "v_max [N]" and ax.get_ylabel() == "IAE [m·s]"
+    assert ax.get_yscale() == "log"

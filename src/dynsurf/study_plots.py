@@ -306,8 +306,12 @@ def inputs_figure(runs: Mapping[str, Result], title: str, detail: str | None = N
 
 def sweep_figure(v_values: Sequence[float], ours: Mapping[str, Sequence[float]],
                  paper: Mapping[str, Sequence[float]], title: str,
-                 unit: str = "N") -> Figure:
-    """IAE against ``v_max``: ours (solid, filled) and the paper's (dotted, open) per scheme."""
+                 unit: str = "", iae_unit: str = "") -> Figure:
+    """IAE against ``v_max``: ours (solid, filled) and the paper's (dotted, open) per scheme.
+
+    ``unit`` is the unit of ``v_max`` (the plant input's), ``iae_unit`` that of the IAE
+    (the output's times time); empty: the axis has no unit.
+    """
     fig, (ax,) = subplots(1, (6.5, 3.6))
     marks = {"S1": ("o", 8), "S2": ("x", 7), "S3": ("^", 6), "S2-nr": ("d", 6)}
     with style():
@@ -322,7 +326,7 @@ def sweep_figure(v_values: Sequence[float], ours: Mapping[str, Sequence[float]],
         log_axis(ax)
         ax.set_xticks(list(v_values))
         ax.set_xlabel(f"v_max [{unit}]" if unit else "v_max")
-        ax.set_ylabel("IAE")
+        ax.set_ylabel(f"IAE [{iae_unit}]" if iae_unit else "IAE")
         ax.grid(True, alpha=0.3, which="both")
         legend_outside(ax)
     return finish(fig, title)

@@ -42,8 +42,9 @@ from dynsurf import metrics as M
 from dynsurf import study_plots as sp
 from dynsurf.core.atomic import write_text
 from dynsurf.engine.simulate import simulate
+from dynsurf.loops.signal_info import unit_of
 from dynsurf.results.result import Result, json_text
-from dynsurf.scenarios.loader import load
+from dynsurf.scenarios.loader import load, scenario_dict
 from dynsurf.scenarios.schema import Scenario
 from dynsurf.studies.common import Progress, StudyOutput, can_fork
 
@@ -764,11 +765,14 @@ def figures(outs: Outcomes, fig_dir: Path, fmt: str = "png") -> list[Path]:
                     k: v for k, v in sc.paper.get("sweep_IAE", {}).items()
                     if k not in sc.paper.get("sweep_IAE_corrected", {})}
                 num = sc.study["sweep_table"]
+                plain = scenario_dict(sc)
+                unit, iae_unit = unit_of(plain, "v") or "", unit_of(plain, "int_e") or ""
                 files.append(sp.save(sp.sweep_figure(sweep, ours, paper,
                                                      f"cf. P1 Table {num}: IAE vs v_max, {case}"
                                                      + (" (paper's S2 typo corrected)"
                                                         if "sweep_IAE_corrected" in sc.paper
-                                                        else "")),
+                                                        else ""), unit=unit,
+                                                     iae_unit=iae_unit),
                                      fig_dir / f"table{num}_{case}_sweep.png", fmt=fmt))
     return files
 
