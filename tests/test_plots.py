@@ -218,3 +218,16 @@ def test_an_input_far_beyond_the_saturation_is_clipped_with_a_note():
     ax = res.plot("u").axes[0]
     assert ax.get_ylim() == (-56.0, 56.0)
     assert any("u clipped to ±56 (max |u| = 1e+05)" in t.get_text() for t in ax.texts)
+
+
+def test_the_actuator_output_is_named_by_the_chain():
+    from dynsurf import plots
+
+    one = {"actuator": {"type": "backlash_hysteresis"}}
+    chain = {"actuator": [{"type": "backlash_hysteresis"}, {"type": "saturation", "v_max": 1}]}
+    assert plots.actuator_name(one) == "hysteresis output"
+    assert plots.actuator_name(chain) == "actuator output"
+    assert plots.saturation_limits(chain) == (-1.0, 1.0)
+    per_channel = {"actuator": {"type": "saturation", "v_max": [30.0, 36.0], "v_min": None}}
+    assert plots.saturation_limits(per_channel, 1) == (-36.0, 36.0)
+    assert plots.saturation_limits(one) is None

@@ -264,9 +264,11 @@ def saturation_limits(scenario: Mapping[str, Any], channel: int = 0
     return None
 
 
-def has_hysteresis(scenario: Mapping[str, Any]) -> bool:
-    """Whether the actuator chain has a backlash-like hysteresis block."""
-    return any(b.get("type") == "backlash_hysteresis" for b in _blocks(scenario))
+def actuator_name(scenario: Mapping[str, Any]) -> str:
+    """What the actuator's output is called: ``"hysteresis output"`` when the chain is one
+    backlash-like hysteresis (P2), else ``"actuator output"``."""
+    kinds = [b.get("type") for b in _blocks(scenario) if b.get("type") != "none"]
+    return "hysteresis output" if kinds == ["backlash_hysteresis"] else "actuator output"
 
 
 def draw_limits(ax: Any, limits: tuple[float, float] | None, text: str = "v_max") -> None:
@@ -354,9 +356,7 @@ def draw_input(ax: Any, res: Result, control: str, applied: str, channel: int = 
     suffix : str
         Appended to the legend labels (e.g. the scheme).
     """
-    hyst = has_hysteresis(res.scenario)
-    names = {control: "controller output", applied: "hysteresis output" if hyst
-             else "actuator output"}
+    names = {control: "controller output", applied: actuator_name(res.scenario)}
     colors = {control: "0.45", applied: COLORS["second"]}
     for sig in (control, applied):
         if sig in res.names:
