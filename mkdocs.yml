@@ -63,6 +63,7 @@ nav:
       - Architecture: architecture.md
   - Reference:
       - Scenario parameters: reference/parameters.md
+      - Recorded signals: reference/signals.md
   - API:
       - dynsurf: api/index.md
       - dynsurf.scenarios: api/scenarios.md

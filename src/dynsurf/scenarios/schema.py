@@ -300,6 +300,23 @@ ActuatorSpec = Annotated[SaturationAct | NoAct | BacklashAct | DeadZoneAct | Rat
 
 
 # ----------------------------------------------------------------------------- plants
+#: A unit as people write it on an axis ("m", "m/s", "N·m", "rad"): printable, at most 24
+#: characters.
+UnitStr = Annotated[str, Field(min_length=1, max_length=24, pattern=r"^[^\x00-\x1f\x7f]+$")]
+
+_UNITS_DOC = ("units of the plant's quantities for figure axes and the signal reference "
+              "(docs/reference/signals.md), keyed by state or input name, and 't' for time; "
+              "default: none (axes without units)")
+
+
+def _check_units(units: dict[str, str], allowed: list[str], where: str) -> None:
+    """Refuse a ``units`` key that names no quantity of the plant (one-line error)."""
+    for key in units:
+        if key not in allowed:
+            raise ValueError(f"{where}.units: {key!r} is not a quantity of the plant "
+                             f"(allowed: {', '.join(allowed)})")
+
+
 @functools.lru_cache(maxsize=4096)
 def _parse(source: str, names: tuple[str, ...], field: str) -> Any:
     from dynsurf.plants.expr import parse
@@ -377,6 +394,7 @@ class ExprPlant(_Strict):
         "(derived when not given; checked when given)", "", "P1 eqs. 7–12"))
     x0: list[FiniteFloat] = Field(**_d("initial state x(0), one value per state", "[x]"))
     description: str = Field("", **_d("free text shown in listings and reports"))
+    units: dict[str, UnitStr] = Field(default_factory=dict, **_d(_UNITS_DOC))
 
     @model_validator(mode="after")
     def _check(self) -> ExprPlant:
@@ -390,6 +408,7 @@ class ExprPlant(_Strict):
                     raise ValueError(f"plant.{group}: name {name!r} is already declared in "
                                      f"plant.{seen[name]}")
                 seen[name] = group
+        _check_units(self.units, ["t", *self.states, *self.inputs], "plant")
         nx = len(self.states)
         if len(self.x0) != nx:
             raise ValueError(f"plant.x0 needs one value per state ({nx}, got {len(self.x0)})")
@@ -491,6 +510,13 @@ class PythonPlantSpec(_Strict):
     order: Annotated[int, Field(ge=2, le=9)] = Field(**_d(
         "number of states n (P1's relative degree)", "", "P1 eq. 1"))
     description: str = Field("", **_d("free text shown in listings and reports"))
+    units: dict[str, UnitStr] = Field(default_factory=dict, **_d(
+        "units for figure axes: 't' (time), 'y' (output), 'u' (plant input)"))
+
+    @model_validator(mode="after")
+    def _units_known(self) -> PythonPlantSpec:
+        _check_units(self.units, ["t", "y", "u"], "plant")
+        return self
 
     @property
     def mimo(self) -> bool:
