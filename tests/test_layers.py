@@ -11,12 +11,13 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "dynsurf"
 RANK = {"core": 0, "_numba_cache": 0, "blocks": 1, "metrics": 1, "plants": 2,
         "scenarios": 3, "loops": 4, "plots": 5, "results": 6, "engine": 7, "study_plots": 8,
         "studies": 9, "sweeps": 9, "tuning": 9, "interop": 7, "envs": 9,
-        "__init__": 9.5, "cli": 10}
+        "__init__": 9.5, "reports": 9.7, "cli": 10}
 
 
 #: modules that belong to another layer than their package (the sweeps' CLI is CLI)
 MODULE_LAYER = {"dynsurf.sweeps.cli": "cli", "dynsurf.sweeps.__main__": "cli",
-                "dynsurf.tuning.cli": "cli", "dynsurf.tuning.calibrate_cli": "cli"}
+                "dynsurf.tuning.cli": "cli", "dynsurf.tuning.calibrate_cli": "cli",
+                "dynsurf.reports.cli": "cli"}
 
 
 def _layer(module: str) -> str:

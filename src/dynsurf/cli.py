@@ -123,6 +123,9 @@ def build_parser() -> argparse.ArgumentParser:
     from dynsurf.tuning.calibrate_cli import add_calibrate_parser
 
     add_calibrate_parser(sub)
+    from dynsurf.reports.cli import add_report_parser
+
+    add_report_parser(sub)
     return ap
 
 
@@ -359,6 +362,9 @@ def cmd_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> i
         except OSError as err:
             raise _output_error(err, args.out / "metrics.csv") from None
         print(f"wrote {path} ({len(rows)} rows)", file=stdout)
+        from dynsurf.reports.cli import report_after_reproduce
+
+        report_after_reproduce(args, stdout, stderr)
     if failed and len(io_failed) == len(failed):
         return EXIT_OUTPUT
     if failed or (missing and args.study != "all") or not modules:
@@ -428,7 +434,7 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_list(stdout)
         if args.command == "run":
             return cmd_run(args, stdout)
-        if args.command in ("sweep", "tune", "calibrate"):
+        if args.command in ("sweep", "tune", "calibrate", "report"):
             return args.func(args)
         return cmd_reproduce(args, stdout, stderr)
     except CliError as err:
