@@ -146,6 +146,9 @@ def test_reproduce_writes_both_reports_beside_metrics_csv(out):
         assert f'data-section="{sid}"' in page, sid
     assert "QUICK MODE" in page and "QUICK MODE" in md
     assert "dynsurf reproduce all --out" in page and "--quick" in page  # the command
+    links = re.findall(r"!\[[^\n]*?\]\(([^)\s]+)\)", md)
+    assert len(links) >= 12
+    assert [p for p in links if not (out / p).is_file()] == []  # each links a real file
 
 
 def test_report_lists_every_claim_with_its_verdict_and_test(out):
@@ -239,3 +242,56 @@ def test_report_of_a_sweep_embeds_its_summary_and_figures(tmp_path_factory):
     assert page.count('<img src="data:image/png;base64,') >= 1
     md = (d / "report.md").read_text(encoding="utf-8")
     assert "](summary/" in md  # the Markdown links the summary's figure files
+
+
+# ----------------------------------------------------------------------------- tune, errors
+def test_report_of_a_tune_folder_shows_values_and_tuned_tags(tmp_path):
+    from matplotlib.figure import Figure
+
+    from dynsurf.scenarios.loader import resolve
+
+    text = resolve("chen2016/smd-case1").read_text(encoding="utf-8")
+    assert "\nGamma = 5.0\n" in text
+    text = text.replace("\nGamma = 5.0\n", '\nGamma = { value = 7.5, tag = "tuned", '
+                                           'note = "tuned: objective IAE = 0.01" }\n')
+    (tmp_path / "best.toml").write_text(text, encoding="utf-8")
+    (tmp_path / "result.json").write_text(json.dumps({
+        "name": "t", "feasible": True, "objective": 0.01, "objective_text": "mean IAE",
+        "values": {"controller.Gamma": 7.5}, "start": {"controller.Gamma": 5.0}}))
+    (tmp_path / "validation.txt").write_text("validation on 4 fresh draws\n")
+    fig = Figure(figsize=(2, 2))
+    fig.subplots().plot([0, 1], [0, 1])
+    fig.savefig(tmp_path / "convergence.png", format="png")
+    assert detect(tmp_path) == "tune"
+    page = write_report(tmp_path)[0].read_text(encoding="utf-8")
+    assert re.search(r"<td>controller.Gamma</td><td class=\"num\">5</td>"
+                     r"<td class=\"num\">7.5</td>", page)
+    assert re.search(r"<td>controller.Gamma</td><td>7.5</td><td class=\"tag\">tuned</td>",
+                     page)
+    assert page.count('<img src="data:image/png;base64,') == 1
+    assert "validation on 4 fresh draws" in page
+
+
+def test_report_that_cannot_be_written_is_exit_5(out, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert cli.main(["report", str(out), "--out", str(blocker), "--no-figures"]) == 5
+    err = capsys.readouterr().err
+    assert err.startswith("dynsurf: error:") and len(err.strip().splitlines()) == 1
+
+
+def test_a_report_that_fails_to_build_leaves_reproduce_alone(monkeypatch, tmp_path, capsys):
+    import argparse
+    import io
+
+    import dynsurf.reports as reports
+    from dynsurf.reports.cli import report_after_reproduce
+
+    def broken(*a, **k):
+        raise RuntimeError("no\nluck")
+
+    monkeypatch.setattr(reports, "write_report", broken)
+    err = io.StringIO()
+    report_after_reproduce(argparse.Namespace(study="all", out=tmp_path, quick=False),
+                           io.StringIO(), err)
+    assert err.getvalue() == "dynsurf: report not written: RuntimeError: no luck\n"

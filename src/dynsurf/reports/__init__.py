@@ -19,15 +19,27 @@ Examples
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from dynsurf.reports.collect import KINDS, ReportError, build, detect
+from dynsurf.reports.model import Figure, Section
 
 __all__ = ["KINDS", "ReportError", "build", "detect", "write_report"]
 
 #: File names of the two variants, written into the output folder.
 HTML_NAME = "report.html"
 MARKDOWN_NAME = "report.md"
+
+
+def _relink(sections: list[Section], src: Path, dest: Path) -> None:
+    """Make the figure links of ``sections`` (relative to ``src``) relative to ``dest``."""
+    for sec in sections:
+        for b in sec.blocks:
+            if isinstance(b, Figure) and b.file:
+                b.file = os.path.relpath((src / b.file).resolve(), dest.resolve()
+                                         ).replace(os.sep, "/")
+        _relink(sec.children, src, dest)
 
 
 def write_report(directory: str | Path, command: str | None = None, *,
@@ -42,7 +54,7 @@ def write_report(directory: str | Path, command: str | None = None, *,
         The command line recorded in the provenance.
     out : str or Path, optional
         Folder to write the two files into (default: ``directory``).  The Markdown links
-        figures relative to ``directory``.
+        the figure files relative to it.
     figures : bool
         Draw the figures (off: tables and text only).
 
@@ -63,6 +75,8 @@ def write_report(directory: str | Path, command: str | None = None, *,
 
     rep = build(directory, command, figures=figures)
     dest = Path(out) if out is not None else Path(directory)
+    if dest.resolve() != Path(directory).resolve():
+        _relink(rep.sections, Path(directory), dest)
     with FileSet() as fs:
         h = fs.write_text(dest / HTML_NAME, html.render(rep))
         m = fs.write_text(dest / MARKDOWN_NAME, markdown.render(rep))

@@ -26,6 +26,7 @@ import csv
 import datetime as _dt
 import json
 import math
+import os
 import platform
 import re
 from collections.abc import Iterable, Mapping
@@ -497,8 +498,13 @@ def _scheme_of(path: Path, case: str) -> tuple[str, float]:
 
 
 def study_section(study_dir: Path, rows: list[dict[str, str]], uid: list[int],
-                  figures: bool = True) -> Section:
-    """Everything about one reproduced study (see the module docstring)."""
+                  figures: bool = True, root: Path | None = None) -> Section:
+    """Everything about one reproduced study (see the module docstring).
+
+    ``root`` is the folder the report is written for (default: the study's parent); the
+    Markdown links figure files relative to it.
+    """
+    root = study_dir.parent if root is None else root
     study = study_dir.name
     sec = Section(f"study-{study}", STUDY_TITLES.get(study, study))
     study_rows = [r for r in rows if r.get("study") == study]
@@ -532,7 +538,12 @@ def study_section(study_dir: Path, rows: list[dict[str, str]], uid: list[int],
 
         figs = Section(f"{study}-figures", "Figures")
         try:
-            figs.blocks += study_figures.figures(study, runs, uid)
+            drawn = study_figures.figures(study, runs, uid)
+            for f in drawn:  # the Markdown links the study's own file, where there is one
+                own = study_dir.parent / f.file if f.file else None
+                f.file = (os.path.relpath(own, root).replace(os.sep, "/")
+                          if own is not None and own.is_file() else None)
+            figs.blocks += drawn
         except Exception as err:  # noqa: BLE001 - a figure must not cost the whole report
             figs.blocks.append(Text(f"figures could not be drawn: {type(err).__name__}: "
                                     f"{err}", "warning"))
@@ -593,7 +604,7 @@ def reproduce_report(d: Path, command: str | None, figures: bool = True) -> Repo
                  str(d))
     uid = [0]
     for s in studies:
-        rep.sections.append(study_section(s, rows, uid, figures))
+        rep.sections.append(study_section(s, rows, uid, figures, root=d))
     rep.sections.append(provenance_section(command, d))
     return rep
 
