@@ -127,6 +127,10 @@ def test_detect_tells_each_kind_and_refuses_other_folders(tmp_path):
     assert detect(r) == "run"
     (r / "metrics.csv").write_text("study\n")
     assert detect(r) == "reproduce"
+    one = tmp_path / "chen2016"
+    (one / "runs").mkdir(parents=True)
+    (one / "claims.json").write_text("{}")
+    assert detect(one) == "reproduce"  # one study's folder
 
 
 def test_report_command_refuses_a_folder_that_is_no_output(tmp_path, capsys):

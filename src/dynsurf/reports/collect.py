@@ -84,6 +84,7 @@ def _is_run_json(path: Path) -> bool:
 
 
 def _study_dirs(d: Path) -> list[Path]:
+    """The study folders of a reproduce output: ``STUDY/runs/`` beside its tables."""
     return sorted(p for p in d.iterdir() if p.is_dir() and (p / "runs").is_dir()
                   and any((p / f).is_file() for f in ("tables.txt", "table.txt",
                                                         "claims.json")))
@@ -107,9 +108,9 @@ def detect(directory: str | Path) -> str:
         return "tune"
     if (d / "calibrated.toml").is_file() and (d / "table.json").is_file():
         return "calibrate"
-    if (d / "metrics.csv").is_file() or _study_dirs(d) or (
-            (d / "runs").is_dir() and (d / "claims.json").is_file()
-            or (d / "runs").is_dir() and (d / "table.txt").is_file()):
+    one_study = (d / "runs").is_dir() and any(
+        (d / f).is_file() for f in ("tables.txt", "table.txt", "claims.json"))
+    if (d / "metrics.csv").is_file() or one_study or _study_dirs(d):
         return "reproduce"
     if any(_is_run_json(p) for p in d.glob("*.json")):
         return "run"
