@@ -31,9 +31,19 @@ def _lines(text: str) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- basics
-def test_version(capsys):
+def test_version_prints_the_package_version(capsys):
+    from importlib.metadata import PackageNotFoundError, version
+
+    import dynsurf
+
     assert cli.main(["--version"]) == 0
-    assert capsys.readouterr().out.startswith("dynsurf ")
+    out = capsys.readouterr().out
+    assert out.strip() == f"dynsurf {dynsurf.__version__}"
+    try:
+        installed = version("dynsurf")
+    except PackageNotFoundError:  # pragma: no cover - running from a source tree only
+        pytest.skip("dynsurf is not installed: no metadata to compare with")
+    assert installed == dynsurf.__version__  # defined once: pyproject reads __version__
 
 
 def test_no_command_is_a_usage_error(capsys):
@@ -110,7 +120,8 @@ def test_bad_scenario_is_one_line_and_exit_2(capsys, tmp_path):
 
 
 def test_run_out_writes_series_json_and_png(capsys, tmp_path):
-    rc = cli.main(["run", "chen2016/fj-step", *SHORT, "--out", str(tmp_path / "o")])
+    rc = cli.main(["run", "chen2016/fj-step", *SHORT, "--series", "csv",
+                   "--out", str(tmp_path / "o")])
     assert rc == 0, capsys.readouterr().err
     d = tmp_path / "o"
     csvs, jsons, pngs = (list(d.glob(f"*.{x}")) for x in ("csv", "json", "png"))
@@ -121,6 +132,97 @@ def test_run_out_writes_series_json_and_png(capsys, tmp_path):
     assert meta["status"]["name"] == "ok"
     assert meta["scenario"]["actuator"]["v_max"] == 30.0
     assert pngs[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_run_prints_the_effective_value_of_every_override(capsys):
+    rc = cli.main(["run", "chen2016/smd-case1", *SHORT, "--set", "actuator.v_max=10",
+                   "--set", "controller.k=[5, 6]"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    lines = out.splitlines()
+    assert "overrides (--set, 4):" in lines
+    assert any(ln.split()[:3] == ["actuator.v_max", "=", "10"] for ln in lines), out
+    assert any(ln.strip().startswith("controller.k") and "= [5, 6]" in ln for ln in lines)
+    assert any(ln.strip().startswith("simulation.t_final") and "= 0.2" in ln for ln in lines)
+    desc = next(ln for ln in lines if ln.strip().startswith("description:"))
+    assert "overridden values below" in desc  # the scenario's own text is marked as such
+
+
+def test_run_without_overrides_prints_the_description_unmarked(capsys):
+    import dynsurf as ds
+
+    assert cli.main(["run", "chen2016/fj-step", "--set", "simulation.t_final=0.05"]) == 0
+    out = capsys.readouterr().out
+    assert "overrides (--set, 1):" in out
+    sc = ds.scenario("chen2016/fj-step")
+    assert sc.scenario.description in out
+    assert "plant: " in out.splitlines()[0]
+
+
+def test_runs_with_other_overrides_into_one_out_keep_both(capsys, tmp_path):
+    out = tmp_path / "o"
+    for v in ("10", "12"):
+        rc = cli.main(["run", "chen2016/smd-case1", *SHORT, "--set", f"actuator.v_max={v}",
+                       "--out", str(out)])
+        assert rc == 0, capsys.readouterr().err
+    jsons = sorted(out.glob("*.json"))
+    assert len(jsons) == 2, sorted(p.name for p in out.iterdir())
+    v_max = sorted(json.loads(p.read_text(encoding="utf-8"))["scenario"]["actuator"]["v_max"]
+                   for p in jsons)
+    assert v_max == [10.0, 12.0]
+    for p in jsons:  # each name: scenario + the hash of its own overrides
+        assert p.name.startswith("chen2016_smd-case1-") and len(p.stem.rsplit("-", 1)[1]) == 8
+
+
+def test_the_same_run_again_is_refused_unless_force(capsys, tmp_path):
+    out = tmp_path / "o"
+    argv = ["run", "chen2016/smd-case1", *SHORT, "--out", str(out)]
+    assert cli.main(argv) == 0
+    before = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    capsys.readouterr()
+    assert cli.main(argv) == cli.EXIT_USAGE == 2
+    err = _lines(capsys.readouterr().err)
+    assert len(err) == 1 and "--force" in err[0] and "exists" in err[0]
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+    assert cli.main([*argv, "--force"]) == 0
+    assert {p.name for p in out.iterdir()} == set(before)
+
+
+def test_overrides_hash_ignores_order_and_tells_values_apart():
+    a = cli.overrides_hash({"a.b": 1, "c": [1, 2]})
+    assert a == cli.overrides_hash({"c": [1, 2], "a.b": 1})
+    assert a != cli.overrides_hash({"a.b": 2, "c": [1, 2]})
+    assert cli.run_stem("chen2016/x", {}) == "chen2016_x"
+    assert cli.run_stem("chen2016/x", {"a.b": 1}) == f"chen2016_x-{cli.overrides_hash({'a.b': 1})}"
+
+
+def test_run_series_parquet_and_svg_figure(capsys, tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet", reason="Parquet needs pyarrow (sweep extra)")
+    rc = cli.main(["run", "chen2016/fj-step", *SHORT, "--series", "parquet", "--format", "svg",
+                   "--out", str(tmp_path)])
+    assert rc == 0, capsys.readouterr().err
+    (par,) = tmp_path.glob("*.parquet")
+    table = pq.read_table(par)
+    assert table.column_names[:2] == ["t", "y"]
+    assert table.num_rows > 10
+    assert b"dynsurf.meta" in table.schema.metadata
+    (svg,) = tmp_path.glob("*.svg")
+    assert svg.read_text(encoding="utf-8").lstrip().startswith(("<?xml", "<svg"))
+
+
+def test_a_python_plant_run_records_its_plant_kind():
+    import dynsurf as ds
+
+    def f(t, x, v, p):
+        return [x[1], -x[0] - x[1] + v]
+
+    plant = ds.PythonPlant(f, order=2, x0=[0.0, 0.0])
+    sc = ds.scenario("chen2016/smd-case1").with_(**{"simulation.t_final": 0.05})
+    res = ds.simulate(sc, plant=plant, on_failure="ignore")
+    assert res.scenario["plant"]["kind"] == "python"
+    assert res.scenario["plant"]["function"].endswith("f")
+    base = ds.simulate(sc)
+    assert base.scenario["plant"] != res.scenario["plant"]
 
 
 # ----------------------------------------------------------------------------- reproduce
@@ -141,7 +243,94 @@ def test_reproduce_completes_and_prints_the_tables(quick_out):
         assert t in out
     assert "QUICK MODE" in out
     n = chen2016.planned_runs()
-    assert f"[{n}/{n} runs" in err  # the single-line counter reached the total
+    assert f": {n}/{n} runs (100 %)" in err  # the progress lines reached the total
+
+
+def test_reproduce_log_has_no_carriage_return_and_short_lines(quick_out):
+    """stderr is not a terminal here: plain progress lines, never a ``\\r``."""
+    out_dir, _, out, err = quick_out
+    assert "\r" not in err and "\r" not in out
+    assert all(len(ln) <= 100 for ln in err.splitlines()), max(err.splitlines(), key=len)
+    tables = (out_dir / "chen2016" / "tables.txt").read_text(encoding="utf-8")
+    for text in (out, tables):
+        widest = max(text.splitlines(), key=len)
+        assert len(widest) <= 100, widest
+    assert "Table 3" in tables and "v_max = " in tables  # the wide tables were split, kept
+
+
+def test_progress_bar_off_a_terminal_writes_plain_lines():
+    from dynsurf.progress import ProgressBar
+
+    log = io.StringIO()
+    bar = ProgressBar(5, "demo", log, every_s=0.0)
+    for i in range(5):
+        bar(f"run {i}")
+    bar.close()
+    lines = log.getvalue().splitlines()
+    assert "\r" not in log.getvalue() and len(lines) == 5
+    assert lines[-1].startswith("demo: 5/5 runs (100 %)") and lines[-1].endswith("run 4")
+    quiet = io.StringIO()
+    with ProgressBar(3, "q", quiet, enabled=False) as b:
+        b.update(3)
+    assert quiet.getvalue() == ""
+
+
+def test_progress_bar_on_a_terminal_is_a_tqdm_bar():
+    from dynsurf.progress import ProgressBar
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty = Tty()
+    with ProgressBar(4, "demo", tty) as bar:
+        bar.update(4)
+    assert "\r" in tty.getvalue() and "4/4" in tty.getvalue()  # redrawn in place
+
+
+def test_default_workers_are_the_available_cores(monkeypatch):
+    from dynsurf.studies import common
+
+    monkeypatch.delenv("DYNSURF_WORKERS", raising=False)
+    assert common.default_workers() == common.available_cpus() >= 1
+    if hasattr(os, "sched_getaffinity"):
+        assert common.available_cpus() == len(os.sched_getaffinity(0))
+    monkeypatch.setenv("DYNSURF_WORKERS", "3")
+    assert common.default_workers() == 3
+    monkeypatch.setenv("DYNSURF_WORKERS", "zero")
+    with pytest.raises(ValueError, match="DYNSURF_WORKERS"):
+        common.default_workers()
+
+
+def test_reproduce_passes_workers_series_and_format_to_the_study(monkeypatch, tmp_path):
+    seen = {}
+
+    def fake(out, progress=None, *, quick=False, workers=None, series="csv", fmt="png"):
+        seen.update(quick=quick, workers=workers, series=series, fmt=fmt)
+        return StudyOutput(rows=[], text="fake")
+
+    mod = type("M", (), {"reproduce": staticmethod(fake), "__name__": "fake"})
+    monkeypatch.setattr(cli, "_study_module", lambda name: mod)
+    so, se = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(so), contextlib.redirect_stderr(se):
+        cli.main(["reproduce", "chen2016", "--out", str(tmp_path), "--workers", "3",
+                  "--series", "csv", "--format", "svg"])
+    assert seen == {"quick": False, "workers": 3, "series": "csv", "fmt": "svg"}
+    assert cli.main(["reproduce", "chen2016", "--workers", "0"]) == 2
+
+
+def test_split_table_and_fit_width_keep_lines_within_100():
+    from dynsurf.studies.common import fit_width, split_table
+
+    head = "  name " + "".join(f"| col{i:<4}" for i in range(12))
+    rows = [head] + ["  r    " + "".join(f"| {i:>6}" for i in range(12)) + " !"]
+    out = split_table(rows, [7 + 8 * i for i in range(13)])
+    assert max(len(ln) for ln in out) <= 100
+    assert sum(ln.startswith("  name") for ln in out) == 2  # two blocks, label repeated
+    assert "col11" in "".join(out) and out[-1].endswith("!")
+    long = "  " + "word " * 60
+    wrapped = fit_width(long).splitlines()
+    assert max(map(len, wrapped)) <= 100 and wrapped[1].startswith("      word")
 
 
 def test_reproduce_metrics_csv_has_one_row_per_run(quick_out):
@@ -175,7 +364,8 @@ def test_reproduce_writes_figures_runs_and_claims(quick_out):
     for n in (3, 4, 5, 6, 7, 8, 10, 11, 12, 13, 14, 15):
         assert any(f.startswith(f"fig{n:02d}_") for f in figs), n
     assert "table3_smd-case1_sweep.png" in figs and "table4_smd-case2_sweep.png" in figs
-    assert len(list((root / "runs").glob("*.csv"))) == chen2016.planned_runs()
+    series = list((root / "runs").glob("*.csv")) + list((root / "runs").glob("*.parquet"))
+    assert len(series) == chen2016.planned_runs()
     data = json.loads((root / "claims.json").read_text(encoding="utf-8"))
     ids = {c["id"] for c in data["claims"]}
     assert {"fj-step/overshoot", "fj-step/faster-than-S3", "fj-step/largest-static-error",

@@ -10,7 +10,7 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "dynsurf"
 #: layer of each top-level module or package of dynsurf (docs/architecture.md, bottom = 0)
 RANK = {"core": 0, "_numba_cache": 0, "blocks": 1, "metrics": 1, "plants": 2,
         "scenarios": 3, "loops": 4, "plots": 5, "results": 6, "engine": 7, "study_plots": 8,
-        "studies": 9, "sweeps": 9, "tuning": 9, "interop": 7, "envs": 9,
+        "studies": 9, "sweeps": 9, "tuning": 9, "interop": 7, "envs": 9, "progress": 8.5,
         "__init__": 9.5, "cli": 10}
 
 

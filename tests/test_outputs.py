@@ -25,9 +25,12 @@ from conftest import linear_base_toml
 from dynsurf import cli
 from dynsurf.core.atomic import OutputError
 
-SHORT = ["--set", "simulation.t_final=0.5", "--set", "simulation.dt=1e-3"]
+SETS = ["simulation.t_final=0.5", "simulation.dt=1e-3"]
+#: CSV series: the full-disk tests need a file larger than the room left (Parquet is small)
+SHORT = [x for s in SETS for x in ("--set", s)] + ["--series", "csv"]
 SMD = "chen2016/smd-case1"
-STEM = "chen2016_smd-case1"
+#: ``dynsurf run --out`` names its files by scenario and a hash of the overrides
+STEM = cli.run_stem(SMD, cli.parse_sets(SETS))
 
 
 def _lines(text: str) -> list[str]:
@@ -118,7 +121,8 @@ def test_run_out_on_a_full_disk_exits_5_and_keeps_the_previous_result(tmp_path, 
         assert rc == cli.EXIT_OUTPUT == 5
         err = _lines(cap.err)
         assert len(err) == 1 and "Traceback" not in cap.err, cap.err
-        assert str(out / f"{STEM}.csv") in err[0] and "No space left" in err[0]
+        stem_s2 = cli.run_stem(SMD, cli.parse_sets([*SETS, "controller.scheme=S2"]))
+        assert str(out / f"{stem_s2}.csv") in err[0] and "No space left" in err[0]
         assert _snapshot(out) == before                # previous result intact, no partial file
 
 
@@ -185,18 +189,19 @@ def test_help_documents_the_exit_codes(capsys):
 
 def test_a_diverging_run_exits_3_and_still_writes_its_files(tmp_path, capsys):
     out = tmp_path / "div"
+    stem = cli.run_stem(SMD, cli.parse_sets([*SETS, "simulation.divergence_bound=1.0"]))
     rc = cli.main(["run", SMD, *SHORT, "--set", "simulation.divergence_bound=1.0",
                    "--out", str(out)])
     cap = capsys.readouterr()
     assert rc == cli.EXIT_STOPPED == 3
     assert "status: diverged at t = " in cap.out
     assert _lines(cap.err) == [ln for ln in _lines(cap.err) if "stopped early" in ln]
-    assert sorted(p.name for p in out.iterdir()) == [f"{STEM}.csv", f"{STEM}.json",
-                                                       f"{STEM}.png"]
-    meta = _strict((out / f"{STEM}.json").read_text(encoding="utf-8"))
+    assert sorted(p.name for p in out.iterdir()) == [f"{stem}.csv", f"{stem}.json",
+                                                       f"{stem}.png"]
+    meta = _strict((out / f"{stem}.json").read_text(encoding="utf-8"))
     assert meta["status"]["name"] == "diverged" and meta["status"]["time"] > 0
     assert math.isfinite(meta["metrics"]["IAE"])
-    rows = (out / f"{STEM}.csv").read_text(encoding="utf-8").splitlines()
+    rows = (out / f"{stem}.csv").read_text(encoding="utf-8").splitlines()
     assert len(rows) > 10                                # the partial series is there
 
 

@@ -30,6 +30,8 @@ import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
+from dynsurf.progress import ProgressBar
+
 if TYPE_CHECKING:  # pragma: no cover
     from dynsurf.studies.common import Progress, StudyJob, StudyOutput
 
@@ -80,6 +82,27 @@ def _version() -> str:
     return __version__
 
 
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1 (got {text!r})")
+    return n
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    """``--series`` and ``--format``, shared by ``run`` and ``reproduce``."""
+    from dynsurf.results.result import FIGURE_FORMATS, SERIES_FORMATS
+
+    p.add_argument("--series", choices=SERIES_FORMATS, default=None,
+                   help="time-series file format (default: parquet where pyarrow is "
+                        "installed, else csv; csv is written with 9 significant digits)")
+    p.add_argument("--format", dest="fmt", choices=FIGURE_FORMATS, default="png",
+                   help="figure file format (default: png)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``dynsurf``."""
     ap = argparse.ArgumentParser(
@@ -102,7 +125,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override a field by dotted path, e.g. actuator.v_max=10 or "
                           "controller.k[1]=8 (value parsed as TOML); repeatable")
     run.add_argument("--out", type=Path, metavar="DIR",
-                     help="write the time series (CSV), a JSON summary and a PNG plot here")
+                     help="write the time series, a JSON summary and a plot here, named "
+                          "SCENARIO[-HASH] (HASH: 8 hex digits of the --set overrides)")
+    run.add_argument("--force", action="store_true",
+                     help="overwrite the files of an identical earlier run in --out "
+                          "(without it, such a run is refused with exit code 2)")
+    _add_output_options(run)
 
     rep = sub.add_parser("reproduce", help="reproduce a paper's study: tables, figures, "
                                            "metrics.csv",
@@ -112,7 +140,13 @@ def build_parser() -> argparse.ArgumentParser:
                      help="which study (default: all)")
     rep.add_argument("--out", type=Path, default=Path("out"), metavar="DIR",
                      help="output folder (default: ./out)")
-    rep.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)
+    rep.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                     help="worker processes per study (default: $DYNSURF_WORKERS, else the "
+                          "cores this process may use)")
+    rep.add_argument("--quick", action="store_true",
+                     help="test mode: horizons cut short, numbers not meaningful (also "
+                          f"${QUICK_ENV}=1)")
+    _add_output_options(rep)
 
     from dynsurf.sweeps.cli import add_sweep_parser
 
@@ -183,35 +217,93 @@ def _check_out_dir(out: Path) -> None:
         raise OutputError(f"--out {out}: exists and is not a directory")
 
 
-def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:
-    """Simulate one scenario; print status and metrics; optionally save files.
+def overrides_hash(overrides: dict[str, Any]) -> str:
+    """8 hex digits identifying a set of ``--set`` overrides (order does not matter)."""
+    import hashlib
+    import json
 
-    Returns :data:`EXIT_OK`, or :data:`EXIT_STOPPED` when the run stopped early (its partial
-    results are printed and written all the same).  ``--out`` files are written together
-    (:class:`~dynsurf.core.atomic.FileSet`); a failed write raises ``OutputError`` (exit 5).
+    text = json.dumps(overrides, sort_keys=True, separators=(",", ":"), default=repr)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:8]
+
+
+def run_stem(name: str, overrides: dict[str, Any]) -> str:
+    """File name stem of ``dynsurf run --out``: ``SCENARIO`` or ``SCENARIO-HASH``."""
+    stem = _stem(name)
+    return f"{stem}-{overrides_hash(overrides)}" if overrides else stem
+
+
+def _plain_value(v: Any) -> str:
+    """A value as TOML-like text for the console (lists inline, floats with ``g``)."""
+    if isinstance(v, float):
+        return f"{v:g}"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_plain_value(x) for x in v) + "]"
+    if isinstance(v, str):
+        return repr(v)
+    return str(v)
+
+
+def _print_overrides(sc: Any, overrides: dict[str, Any], stdout: TextIO) -> None:
+    """Each override with the value the run used (read back from the validated scenario)."""
+    from dynsurf.scenarios.loader import ScenarioError, get_path, scenario_dict
+
+    data = scenario_dict(sc)
+    width = max(len(k) for k in overrides)
+    print(f"overrides (--set, {len(overrides)}):", file=stdout)
+    for key in overrides:
+        try:
+            value = _plain_value(get_path(data, key))
+        except ScenarioError:
+            value = _plain_value(overrides[key])
+        note = sc.provenance.get(key, {}).get("note", "")
+        print(f"  {key:<{width}} = {value}" + (f"  ({note})" if note else ""), file=stdout)
+
+
+def _plant_kind(res: Any) -> str:
+    return str(res.scenario.get("plant", {}).get("kind", "?"))
+
+
+def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:
+    """Simulate one scenario; print what ran (overrides included), status and metrics.
+
+    With ``--out``, the files are named :func:`run_stem` (scenario + hash of the overrides),
+    so runs with other overrides sit side by side; an identical run already there is
+    refused (exit 2) unless ``--force``.  Returns :data:`EXIT_OK`, or :data:`EXIT_STOPPED`
+    when the run stopped early (its partial results are printed and written all the same).
+    ``--out`` files are written together (:class:`~dynsurf.core.atomic.FileSet`); a failed
+    write raises ``OutputError`` (exit 5).
     """
     import dynsurf as ds
+    from dynsurf.results.result import default_series_format
     from dynsurf.scenarios.loader import ScenarioError, with_overrides
 
     overrides = parse_sets(args.sets)
-    if args.out is not None:
-        _check_out_dir(args.out)
+    series = getattr(args, "series", None) or default_series_format()
+    fmt = getattr(args, "fmt", "png")
     try:
         sc = ds.load(args.scenario)
         if overrides:
             sc = with_overrides(sc, overrides, src=f"{args.scenario} (--set)")
     except ScenarioError as err:
         raise CliError(str(err)) from None
+    stem = run_stem(sc.scenario.name, overrides)
+    if args.out is not None:
+        _check_out_dir(args.out)
+        _refuse_overwrite(args.out, stem, bool(getattr(args, "force", False)))
     try:
         res = ds.simulate(sc, on_failure="ignore")
     except ValueError as err:
         raise CliError(f"{args.scenario}: {err}".replace("\n", " ")) from None
-    print(f"scenario: {sc.scenario.name}", file=stdout)
+    print(f"scenario: {sc.scenario.name} (plant: {_plant_kind(res)})", file=stdout)
     if sc.scenario.description:
-        print(f"  {sc.scenario.description}", file=stdout)
+        tail = " [the scenario's text; overridden values below]" if overrides else ""
+        print(f"  description: {sc.scenario.description}{tail}", file=stdout)
+    if overrides:
+        _print_overrides(sc, overrides, stdout)
     s = sc.simulation
     print(f"settings: t_final = {s.t_final:g} s, dt = {s.dt:g} s, solver = {s.solver}, "
-          f"wall = {res.settings.get('wall_time_s', math.nan):.3g} s", file=stdout)
+          f"timing = {s.timing}, wall = {res.settings.get('wall_time_s', math.nan):.3g} s",
+          file=stdout)
     print(f"status: {res.status.message}", file=stdout)
     for label, err, ctl in _loops(res.names):
         met = res.metrics(error=err, control=ctl)
@@ -221,15 +313,31 @@ def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:
         for k, v in met.items():
             print(f"  {k:<{width}} = {_fmt(v)}", file=stdout)
     if args.out is not None:
-        _write_run(res, args.out, _stem(sc.scenario.name), stdout)
+        _write_run(res, args.out, stem, stdout, series=series, fmt=fmt)
     if not res.ok:
         print(f"dynsurf: run stopped early: {res.status.message}", file=sys.stderr)
         return EXIT_STOPPED
     return EXIT_OK
 
 
-def _write_run(res: Any, out: Path, stem: str, stdout: TextIO) -> None:
-    """Write ``stem.csv``, ``stem.json`` and ``stem.png`` into ``out``, all or none.
+#: Suffixes of the files ``dynsurf run --out`` writes for one stem.
+_RUN_SUFFIXES = (".csv", ".parquet", ".json", ".png", ".svg", ".pdf")
+
+
+def _refuse_overwrite(out: Path, stem: str, force: bool) -> None:
+    """A :class:`CliError` when ``out`` already holds files of ``stem`` (unless ``force``)."""
+    if force or not out.is_dir():
+        return
+    there = [out / f"{stem}{suf}" for suf in _RUN_SUFFIXES if (out / f"{stem}{suf}").exists()]
+    if there:
+        raise CliError(f"--out {out}: {there[0].name} exists (the same scenario and "
+                       "overrides ran before); pass --force to overwrite it")
+
+
+def _write_run(res: Any, out: Path, stem: str, stdout: TextIO, *, series: str = "csv",
+               fmt: str = "png") -> None:
+    """Write ``stem.parquet|csv``, ``stem.json`` and ``stem.png|svg|pdf`` into ``out``, all
+    or none.
 
     Raises
     ------
@@ -237,49 +345,28 @@ def _write_run(res: Any, out: Path, stem: str, stdout: TextIO) -> None:
         A file could not be written; the previous files of ``stem`` are intact.
     """
     from dynsurf.core.atomic import FileSet
+    from dynsurf.results.result import parquet_available
 
     _check_out_dir(out)
+    if series == "parquet" and not parquet_available():
+        print("note: pyarrow is not installed, writing the series as CSV "
+              "(pip install 'dynsurf[sweep]' for Parquet)", file=stdout)
+        series = "csv"
     fig = res.plot()
     try:
         with FileSet() as fs:
-            res.save(out, stem=stem, files=fs)
-            png = fs.write_with(out / f"{stem}.png",
-                                lambda fh: fig.savefig(fh, format="png", dpi=110))
+            res.save(out, stem=stem, files=fs, series=series)
+            pic = fs.write_with(out / f"{stem}.{fmt}",
+                                lambda fh: fig.savefig(fh, format=fmt, dpi=110))
     finally:
         import matplotlib.pyplot as plt
 
         plt.close(fig)
-    print(f"wrote {out / (stem + '.csv')}, {out / (stem + '.json')}, {png}", file=stdout)
+    suffix = ".parquet" if series == "parquet" else ".csv"
+    print(f"wrote {out / (stem + suffix)}, {out / (stem + '.json')}, {pic}", file=stdout)
 
 
 # ----------------------------------------------------------------------------- reproduce
-class Counter:
-    """A single-line progress counter on a stream: ``runs done / total, elapsed``."""
-
-    def __init__(self, total: int | None, stream: TextIO) -> None:
-        self.total = total
-        self.done = 0
-        self.stream = stream
-        self.t0 = time.perf_counter()
-        self._width = 0
-
-    def __call__(self, message: str) -> None:
-        self.done += 1
-        total = "?" if self.total is None else str(self.total)
-        line = (f"[{self.done}/{total} runs, {time.perf_counter() - self.t0:5.1f} s] "
-                f"{message}")[:110]
-        pad = max(0, self._width - len(line))
-        self._width = len(line)
-        self.stream.write("\r" + line + " " * pad)
-        self.stream.flush()
-
-    def close(self) -> None:
-        """End the counter's line."""
-        if self.done:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
 def _study_module(name: str) -> Any | None:
     """Import ``dynsurf.studies.<name>``; ``None`` when the module does not exist."""
     modname = f"dynsurf.studies.{name}"
@@ -330,13 +417,22 @@ def cmd_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> i
         from dynsurf.study_plots import pyplot
 
         pyplot()
-    jobs = {name: _reproduce_job(mod, args.out, quick) for name, mod in modules.items()}
-    counter = Counter(total, stderr)
+    from dynsurf.results.result import default_series_format, parquet_available
+
+    series = getattr(args, "series", None) or default_series_format()
+    if series == "parquet" and not parquet_available():
+        print("dynsurf: note: pyarrow is not installed, writing the runs' series as CSV "
+              "(pip install 'dynsurf[sweep]' for Parquet)", file=stderr)
+        series = "csv"
+    options = {"quick": quick, "workers": getattr(args, "workers", None), "series": series,
+               "fmt": getattr(args, "fmt", "png")}
+    jobs = {name: _reproduce_job(mod, args.out, options) for name, mod in modules.items()}
+    bar = ProgressBar(total, "reproduce " + "+".join(jobs), stderr)
     t0 = time.perf_counter()
     try:
-        outcomes = run_studies(jobs, counter)
+        outcomes = run_studies(jobs, bar)
     finally:
-        counter.close()  # an interrupt's message starts on its own line
+        bar.close()  # an interrupt's message starts on its own line
     if len(outcomes) > 1:
         each = ", ".join(f"{n} {o.elapsed_s:.1f} s" for n, o in outcomes.items())
         print(f"dynsurf: {each}; all {time.perf_counter() - t0:.1f} s", file=stderr)
@@ -400,11 +496,22 @@ def _check_writable(out: Path) -> None:
         raise _output_error(err, out) from None
 
 
-def _reproduce_job(mod: Any, out: Path, quick: bool) -> StudyJob:
-    """``progress -> mod.reproduce(out, progress[, quick=True])``."""
-    kwargs: dict[str, Any] = {}
-    if quick and "quick" in inspect.signature(mod.reproduce).parameters:
-        kwargs["quick"] = True
+def _reproduce_job(mod: Any, out: Path, options: dict[str, Any]) -> StudyJob:
+    """``progress -> mod.reproduce(out, progress, **options)``.
+
+    Only the options the study's ``reproduce`` takes are passed, and only when they differ
+    from the defaults (``quick=False``, ``workers=None``, ``fmt="png"``): a study written
+    before an option existed still runs.
+    """
+    params = inspect.signature(mod.reproduce).parameters
+    defaults = {"quick": False, "workers": None, "fmt": "png"}
+    kwargs = {k: v for k, v in options.items()
+              if k in params and (k not in defaults or v != defaults[k])}
+    if options.get("fmt", "png") != "png" and "fmt" not in params:
+        # TODO(lead): the study's figure writer takes no ``fmt`` yet (the ``figs`` branch adds
+        # it); until then --format applies to ``dynsurf run`` only and studies write PNG.
+        print(f"dynsurf: note: {mod.__name__} writes PNG figures (no --format support yet)",
+              file=sys.stderr)
 
     def job(progress: Progress) -> StudyOutput:
         return mod.reproduce(out, progress, **kwargs)

@@ -120,6 +120,37 @@ class BatchResult:
     def __len__(self) -> int:
         return len(self.metrics)
 
+    def _summary(self) -> list[tuple[str, str]]:
+        """``(field, value)`` pairs of the short repr and of the notebook table."""
+        from dynsurf.core.display import num
+
+        counts: dict[str, int] = {}
+        for st in self.status:
+            counts[st.name] = counts.get(st.name, 0) + 1
+        rows = [("runs", f"{len(self)}: " + ", ".join(f"{v} {k}" for k, v in counts.items()))]
+        for name in ("IAE", "max_abs_e"):
+            vals = np.array([m.get(name, math.nan) for m in self.metrics], dtype=float)
+            vals = vals[np.isfinite(vals)]
+            if vals.size:
+                lo, med, hi = np.percentile(vals, [0, 50, 100])
+                rows.append((name, f"median {num(med)} (min {num(lo)}, max {num(hi)})"))
+        rows.append(("wall time", f"{num(self.wall_time_s)} s, {self.workers} worker(s)"))
+        return rows
+
+    def __repr__(self) -> str:
+        from dynsurf.core.display import one_line
+
+        rows = dict(self._summary())
+        return one_line("BatchResult", f"{len(self)} runs",
+                        [rows["runs"].split(": ", 1)[-1],
+                         f"IAE {rows['IAE']}" if "IAE" in rows else "",
+                         f"wall {rows['wall time']}"])
+
+    def _repr_html_(self) -> str:
+        from dynsurf.core.display import html_table
+
+        return html_table(f"BatchResult of {len(self)} runs", self._summary())
+
     @property
     def ok(self) -> np.ndarray:
         """Boolean array: which runs reached their horizon."""

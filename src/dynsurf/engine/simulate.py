@@ -146,7 +146,29 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
     out = run_packed(packed, ks, record, kernel)
     res = make_result(sc, packed, ks, out.done, out.sig_rec, out.acc, out.info, record,
                       out.wall, engine)
+    if plant is not None:  # the scenario's own plant did not run: say which one did
+        res.scenario["plant"] = user_plant_record(plant)
     return _finish(res, on_failure)
+
+
+def user_plant_record(plant: Any) -> dict[str, Any]:
+    """What a result records as its ``plant`` when ``simulate(..., plant=...)`` replaced it.
+
+    ``kind`` is ``"function"`` (a :func:`dynsurf.plant` numba function) or ``"python"`` (a
+    :class:`~dynsurf.PythonPlant`), never the replaced scenario's kind; such a result cannot
+    be rerun from its files alone (the plant is code, not data).
+    """
+    kind = "function" if hasattr(plant, "compiled") else "python"
+    fn = getattr(plant, "f", None)
+    name = getattr(fn, "__qualname__", None) or getattr(fn, "__name__", type(plant).__name__)
+    rec: dict[str, Any] = {"kind": kind, "function": str(name)}
+    desc = getattr(plant, "description", "")
+    if desc:
+        rec["description"] = str(desc)
+    params = getattr(plant, "params", None)
+    if isinstance(params, dict):
+        rec["params"] = {k: v for k, v in params.items() if isinstance(v, int | float | str)}
+    return rec
 
 
 def _scenario_arg(sc: Any) -> Scenario:

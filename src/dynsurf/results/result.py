@@ -76,6 +76,31 @@ def loops(names: list[str]) -> list[tuple[str, str, str]]:
     return out
 
 
+#: Time-series file formats of :meth:`Result.save` (``dynsurf run/reproduce --series``).
+SERIES_FORMATS = ("parquet", "csv")
+#: Figure file formats (``dynsurf run/reproduce --format``).
+FIGURE_FORMATS = ("png", "svg", "pdf")
+#: ``printf`` float format of the CSV files :meth:`Result.save` writes (9 significant
+#: digits: single-precision round trip, a third of the size of full precision).
+CSV_FLOAT_FORMAT = "%.9g"
+
+
+def parquet_available() -> bool:
+    """True when :mod:`pyarrow` (the ``sweep`` extra) can be imported, so Parquet can be
+    written."""
+    try:
+        import pyarrow  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def default_series_format() -> str:
+    """``"parquet"`` where :mod:`pyarrow` is installed, else ``"csv"``."""
+    return "parquet" if parquet_available() else "csv"
+
+
 @dataclass(frozen=True)
 class Status:
     """How a run ended.
@@ -156,6 +181,44 @@ class Result:
     status: Status = field(default_factory=Status)
     acc: dict[str, np.ndarray] = field(default_factory=dict)
 
+    def _summary(self) -> list[tuple[str, str]]:
+        """``(field, value)`` pairs of the short repr and of the notebook table."""
+        from dynsurf.core.display import num, short_list
+
+        n = int(self.t.size)
+        span = f"t = {num(float(self.t[0]))} … {num(float(self.t[-1]))} s" if n else "empty"
+        rows = [("status", self.status.message),
+                ("samples", f"{n} ({span})"),
+                ("signals", f"{len(self.names)}: {short_list(self.names)}")]
+        try:
+            met = self.loop_metrics()
+        except (KeyError, ValueError, IndexError):
+            met = {}
+        if met and all(isinstance(v, float) for v in met.values()):
+            rows.append(("metrics", ", ".join(f"{k} = {num(met[k])}" for k in
+                                              ("IAE", "ISDE", "IAV", "max_abs_e") if k in met)))
+        elif met:
+            rows.append(("metrics", f"{len(met)} subsystems (loop_metrics())"))
+        rows.append(("plant", str(self.scenario.get("plant", {}).get("kind")
+                                  or self.scenario.get("plant", {}).get("type", "?"))))
+        wall = self.settings.get("wall_time_s")
+        if isinstance(wall, float) and math.isfinite(wall):
+            rows.append(("wall time", f"{num(wall)} s ({self.settings.get('engine', '')})"))
+        return rows
+
+    def __repr__(self) -> str:
+        from dynsurf.core.display import one_line
+
+        name = str(self.scenario.get("scenario", {}).get("name", "run"))
+        keep = ("status", "samples", "metrics")
+        return one_line("Result", name, [v for k, v in self._summary() if k in keep])
+
+    def _repr_html_(self) -> str:
+        from dynsurf.core.display import html_table
+
+        name = str(self.scenario.get("scenario", {}).get("name", "run"))
+        return html_table(f"Result of {name}", self._summary())
+
     def __getitem__(self, name: str) -> np.ndarray:
         try:
             return self.data[:, self.names.index(name)]
@@ -213,13 +276,46 @@ class Result:
         df.insert(0, "t", self.t)
         return df.set_index("t")
 
-    def _write_csv(self, fh: IO[bytes]) -> None:
+    def _write_csv(self, fh: IO[bytes], float_format: str = "%.17g") -> None:
         header = ",".join(["t", *self.names])
         np.savetxt(fh, np.column_stack([self.t, self.data]), delimiter=",", header=header,
-                   comments="", fmt="%.17g", encoding="utf-8")
+                   comments="", fmt=float_format, encoding="utf-8")
 
-    def to_csv(self, path: str | Path) -> Path:
+    def _write_parquet(self, fh: IO[bytes]) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        cols = [pa.array(np.ascontiguousarray(self.t))]
+        cols += [pa.array(np.ascontiguousarray(self.data[:, i])) for i in range(len(self.names))]
+        table = pa.Table.from_arrays(cols, names=["t", *self.names])
+        meta = {b"dynsurf.meta": json_text(self.meta(), indent=None).encode("utf-8")}
+        pq.write_table(table.replace_schema_metadata(meta), fh, compression="zstd")
+
+    def _series_writer(self, series: str) -> tuple[str, Any]:
+        """``(suffix, writer)`` of a series format of :data:`SERIES_FORMATS`."""
+        if series == "csv":
+            return ".csv", lambda fh: self._write_csv(fh, CSV_FLOAT_FORMAT)
+        if series == "parquet":
+            if not parquet_available():
+                raise ImportError("series='parquet' needs pyarrow: pip install "
+                                  "'dynsurf[sweep]' (or write series='csv')")
+            return ".parquet", self._write_parquet
+        raise ValueError(f"series must be one of {', '.join(SERIES_FORMATS)} (got {series!r})")
+
+    def to_parquet(self, path: str | Path) -> Path:
+        """Write ``t`` and every signal as a Parquet table (float64, zstd); return the path.
+
+        The scenario, settings and status are in the file's metadata under
+        ``dynsurf.meta`` (JSON).  Needs :mod:`pyarrow`; written atomically like
+        :meth:`to_csv`.
+        """
+        return write_with(path, self._series_writer("parquet")[1])
+
+    def to_csv(self, path: str | Path, float_format: str = "%.17g") -> Path:
         """Write ``t`` and every signal as CSV (header row of names); return the path.
+
+        ``float_format`` is a ``printf`` format (default: full precision, exact round
+        trip; :data:`CSV_FLOAT_FORMAT` is what :meth:`save` writes).
 
         The file is written atomically (:func:`dynsurf.core.atomic.write_with`): it is
         complete or, on failure, the previous file is left as it was.
@@ -229,7 +325,7 @@ class Result:
         dynsurf.core.atomic.OutputError
             The file could not be written (one line naming it).
         """
-        return write_with(path, self._write_csv)
+        return write_with(path, lambda fh: self._write_csv(fh, float_format))
 
     def to_mat(self, path: str | Path) -> Path:
         """Write a MATLAB ``.mat`` file: ``t``, one variable per signal, and ``meta`` (JSON).
@@ -267,8 +363,9 @@ class Result:
         return {label: self.metrics(error=e, control=c) for label, e, c in lp}
 
     def save(self, directory: str | Path, stem: str = "run", *,
-             files: FileSet | None = None) -> Path:
-        """Write ``stem.csv`` and ``stem.json`` (scenario, settings, status, metrics).
+             files: FileSet | None = None, series: str = "csv") -> Path:
+        """Write ``stem.csv`` (or ``stem.parquet``) and ``stem.json`` (scenario, settings,
+        status, metrics).
 
         The JSON is strict (non-finite numbers are ``null``); its ``metrics`` are those of
         :meth:`loop_metrics`, and ``metric_signals`` names the error and input signal of
@@ -284,6 +381,9 @@ class Result:
         files : FileSet, optional
             Stage both files in this set instead (they appear when its ``with`` block ends),
             to write them together with other files.
+        series : {"csv", "parquet"}
+            Format of the time series: CSV with :data:`CSV_FLOAT_FORMAT`, or Parquet
+            (needs :mod:`pyarrow`; :func:`default_series_format`).
 
         Returns
         -------
@@ -302,12 +402,13 @@ class Result:
         sig = {label: {"error": e, "control": c} for label, e, c in lp}
         meta["metric_signals"] = sig[""] if len(lp) == 1 and not lp[0][0] else sig
         text = json_text(meta)
+        suffix, writer = self._series_writer(series)
         if files is not None:
-            files.write_with(d / f"{stem}.csv", self._write_csv)
+            files.write_with(d / f"{stem}{suffix}", writer)
             files.write_text(d / f"{stem}.json", text)
             return d
         with FileSet() as fs:
-            fs.write_with(d / f"{stem}.csv", self._write_csv)
+            fs.write_with(d / f"{stem}{suffix}", writer)
             fs.write_text(d / f"{stem}.json", text)
         return d
 

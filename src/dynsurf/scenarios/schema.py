@@ -767,3 +767,37 @@ class Scenario(_Strict):
         c = self.controller
         return c.nn_inputs if c.nn_inputs is not None else [
             f"z{i}" for i in range(1, self.plant.order + 1)]
+
+    def _summary(self) -> list[tuple[str, str]]:
+        """``(field, value)`` pairs of the short repr and of the notebook table."""
+        from dynsurf.core.display import short_list
+
+        c, p, sim = self.controller, self.plant, self.simulation
+        scheme = getattr(c, "scheme", "")
+        states = list(getattr(p, "states", []) or [])
+        acts = [str(getattr(a, "type", "?")) for a in self.actuator_list()]
+        refs = [str(getattr(r, "type", "?")) for r in self.subsystem_references() if r]
+        over = [k for k, v in self.provenance.items() if v.get("tag") == "override"]
+        rows = [("controller", f"{c.type} {scheme}".strip()),
+                ("plant", f"{getattr(p, 'type', '?')}, {len(states)} states "
+                          f"({short_list(states, 4)})" if states else str(getattr(p, "type", "?"))),
+                ("actuator", " → ".join(acts)),
+                ("reference", short_list(refs, 3)),
+                ("simulation", f"t_final = {sim.t_final:g} s, dt = {sim.dt:g} s, {sim.solver}, "
+                               f"timing {sim.timing}")]
+        if over:
+            rows.append(("overrides", short_list(over, 4)))
+        return rows
+
+    def __repr__(self) -> str:
+        from dynsurf.core.display import one_line
+
+        return one_line("Scenario", self.scenario.name,
+                        [v for k, v in self._summary() if k != "simulation"]
+                        + [f"{self.simulation.t_final:g} s"])
+
+    def _repr_html_(self) -> str:
+        from dynsurf.core.display import html_table
+
+        rows = [("description", self.scenario.description)] if self.scenario.description else []
+        return html_table(f"Scenario {self.scenario.name}", rows + self._summary())

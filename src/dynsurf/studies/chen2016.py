@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
-import os
 import time
 from collections.abc import Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -45,7 +44,15 @@ from dynsurf.engine.simulate import simulate
 from dynsurf.results.result import Result, json_text
 from dynsurf.scenarios.loader import load
 from dynsurf.scenarios.schema import Scenario
-from dynsurf.studies.common import Progress, StudyOutput, can_fork
+from dynsurf.studies.common import (
+    Progress,
+    StudyOutput,
+    can_fork,
+    default_workers,
+    fit_width,
+    series_file,
+    split_table,
+)
 
 STUDY = "chen2016"
 #: The cases, in the order of the paper.
@@ -240,8 +247,10 @@ def thin(res: Result, max_samples: int = MAX_STORED) -> Result:
                   scenario=res.scenario, settings=settings, status=res.status)
 
 
-def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None) -> RunOutcome:
-    """Simulate one run, compute its metrics and quantities, and store its time series."""
+def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None,
+            series: str = "csv") -> RunOutcome:
+    """Simulate one run, compute its metrics and quantities, and store its time series
+    (``series``: ``"csv"`` or ``"parquet"``, :meth:`Result.save`'s formats)."""
     t0 = time.perf_counter()
     sc = run_scenario(spec, quick)
     res = simulate(sc, on_failure="ignore")
@@ -253,7 +262,7 @@ def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None) -> 
     if runs_dir is not None:
         d = Path(runs_dir)
         d.mkdir(parents=True, exist_ok=True)
-        files.append(stored.to_csv(d / f"{spec.key}.csv"))
+        files.append(series_file(stored, d / spec.key, series))
         meta = res.meta()
         meta["metrics"] = met
         meta["quantities"] = q
@@ -266,7 +275,7 @@ def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None) -> 
                       wall=time.perf_counter() - t0)
 
 
-def _execute_star(args: tuple[RunSpec, bool, str | None]) -> RunOutcome:
+def _execute_star(args: tuple[RunSpec, bool, str | None, str]) -> RunOutcome:
     return execute(*args)
 
 
@@ -277,7 +286,8 @@ def _warm_up() -> None:
 
 
 def run_all(specs: list[RunSpec], quick: bool = False, runs_dir: Path | None = None,
-            workers: int = 1, progress: Progress | None = None) -> list[RunOutcome]:
+            workers: int = 1, progress: Progress | None = None,
+            series: str = "csv") -> list[RunOutcome]:
     """Execute runs, in worker processes when ``workers > 1`` (longest first)."""
     rd = str(runs_dir) if runs_dir is not None else None
     out: list[RunOutcome | None] = [None] * len(specs)
@@ -293,14 +303,15 @@ def run_all(specs: list[RunSpec], quick: bool = False, runs_dir: Path | None = N
                 for s in specs]
         order = sorted(range(len(specs)), key=lambda i: -cost[i])
         with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as ex:
-            futs = {ex.submit(_execute_star, (specs[i], quick, rd)): i for i in order}
+            futs = {ex.submit(_execute_star, (specs[i], quick, rd, series)): i
+                    for i in order}
             for f in as_completed(futs):
                 o = f.result()
                 out[futs[f]] = o
                 report(o)
     else:
         for i, s in enumerate(specs):
-            out[i] = execute(s, quick, rd)
+            out[i] = execute(s, quick, rd, series)
             report(out[i])
     return [o for o in out if o is not None]
 
@@ -402,9 +413,9 @@ def table_text(outs: Outcomes, case: str) -> str:
     lines = [f"Table {num}: {sc.scenario.description}",
              f"  (ours: T_f = {_first(outs, case).horizon:g} s, dt = {_first(outs, case).dt:g} s;"
              " dev = (ours − paper)/paper; paper values have 4 decimals)"]
-    head = "  scheme " + "".join(f"| {k:^25} " for k in _METRICS)
+    head = "  scheme " + "".join(f"| {k:^24} " for k in _METRICS)
     sub = "         " + "".join(f"| {'paper':>8} {'ours':>8} {'dev':>6} " for _ in _METRICS)
-    lines += [head, sub]
+    table = [head, sub]
     for s in outs.schemes(case):
         o = outs.get(case, s)
         if o is None:
@@ -412,8 +423,13 @@ def table_text(outs: Outcomes, case: str) -> str:
         pv = paper_values(o.spec)
         cells = "".join(f"| {_fnum(pv.get(k), 8)} {_fnum(o.metrics[k], 8)} "
                         f"{_fdev(rel_dev(o.metrics[k], pv.get(k)), 6)} " for k in _METRICS)
-        lines.append(f"  {s:<7}{cells}{_flag(o)}")
+        table.append(f"  {s:<7}{cells}{_flag(o)}")
+    lines += split_table(table, [9 + _GROUP * i for i in range(len(_METRICS) + 1)])
     return "\n".join(lines)
+
+
+#: Width of one ``| paper ours dev`` column group of the P1 tables.
+_GROUP = 27
 
 
 def _first(outs: Outcomes, case: str) -> RunOutcome:
@@ -429,8 +445,8 @@ def sweep_text(outs: Outcomes, case: str) -> str:
     corrected = sc.paper.get("sweep_IAE_corrected", {})
     lines = [f"Table {num}: IAE versus v_max, {case} (v_max in N; "
              f"{'the paper' if case == 'smd-case1' else 'our choice, the paper lost them'})"]
-    lines.append("  scheme " + "".join(f"| {'v_max = ' + format(v, 'g'):^25} " for v in sweep))
-    lines.append("         " + "".join(f"| {'paper':>8} {'ours':>8} {'dev':>6} " for _ in sweep))
+    table = ["  scheme " + "".join(f"| {'v_max = ' + format(v, 'g'):^24} " for v in sweep),
+             "         " + "".join(f"| {'paper':>8} {'ours':>8} {'dev':>6} " for _ in sweep)]
     notes = []
     for s in outs.schemes(case):
         cells = ""
@@ -445,7 +461,8 @@ def sweep_text(outs: Outcomes, case: str) -> str:
                 notes.append(f"  * {s} at v_max = {v:g}: printed {p:g}, almost certainly a "
                              f"typo for {corrected[s][i]:g} (Table 2); dev against "
                              f"{corrected[s][i]:g}: {_fdev(rel_dev(ours, corrected[s][i]), 0)}")
-        lines.append(f"  {s:<7}{cells}{flag}")
+        table.append(f"  {s:<7}{cells}{flag}")
+    lines += split_table(table, [9 + _GROUP * i for i in range(len(sweep) + 1)])
     return "\n".join(lines + notes)
 
 
@@ -456,15 +473,17 @@ def robot_text(outs: Outcomes, case: str) -> str:
             else ["static_error", "max_e_first_half", "max_e_second_half"])
     lines = [f"{case}: {sc.scenario.description} (no table in the paper; "
              f"T_f = {_first(outs, case).horizon:g} s, dt = {_first(outs, case).dt:g} s)"]
-    lines.append(f"  {'scheme':<7}{'v_max':>7}{'IAE':>10}{'ISDE':>10}{'IAV':>10}{'ISDV':>12}"
-                 f"{'max|v|':>8}" + "".join(f"{k:>18}" for k in keys) + "  status")
+    table = [f"  {'scheme':<7}{'v_max':>7}{'IAE':>10}{'ISDE':>10}{'IAV':>10}{'ISDV':>12}"
+             f"{'max|v|':>8}" + "".join(f"{k:>18}" for k in keys) + "  status"]
     for o in [o for o in outs.all if o.spec.case == case]:
         m, q = o.metrics, o.quantities
         cells = "".join(f"{_fq(k, q.get(k)):>18}" for k in keys)
         role = " (cross)" if o.spec.role == "cross" else ""
-        lines.append(f"  {o.spec.scheme:<7}{o.spec.v_max:>7g}{m['IAE']:>10.4f}{m['ISDE']:>10.4f}"
-                     f"{m['IAV']:>10.2f}{m['ISDV']:>12.1f}{m['max_abs_v']:>8.1f}{cells}  "
-                     f"{o.status_message}{role}")
+        table.append(f"  {o.spec.scheme:<7}{o.spec.v_max:>7g}{m['IAE']:>10.4f}"
+                     f"{m['ISDE']:>10.4f}{m['IAV']:>10.2f}{m['ISDV']:>12.1f}"
+                     f"{m['max_abs_v']:>8.1f}{cells}  {o.status_message}{role}")
+    cuts = [16, 26, 36, 46, 58, 66] + [66 + 18 * (i + 1) for i in range(len(keys))]
+    lines += split_table(table, cuts)
     return "\n".join(lines)
 
 
@@ -771,20 +790,8 @@ def figures(outs: Outcomes, fig_dir: Path) -> list[Path]:
 
 
 # ----------------------------------------------------------------------------- entry point
-def default_workers() -> int:
-    """Worker processes: ``DYNSURF_WORKERS`` if set, else ``min(2, cpu count)``."""
-    env = os.environ.get("DYNSURF_WORKERS")
-    if env:
-        try:
-            return max(1, int(env))
-        except ValueError:
-            raise ValueError(f"DYNSURF_WORKERS must be a whole number ≥ 1 (got {env!r})"
-                             ) from None
-    return max(1, min(2, os.cpu_count() or 1))
-
-
 def reproduce(out: Path, progress: Progress | None = None, *, quick: bool = False,
-              workers: int | None = None) -> StudyOutput:
+              workers: int | None = None, series: str = "csv") -> StudyOutput:
     """Run the whole P1 study and write its outputs under ``out/chen2016/``.
 
     Parameters
@@ -797,8 +804,10 @@ def reproduce(out: Path, progress: Progress | None = None, *, quick: bool = Fals
         Test mode: horizons cut to :data:`QUICK_T_FINAL` s and ``dt`` raised to
         :data:`QUICK_DT`; the numbers are then meaningless.  The default is the full study.
     workers : int, optional
-        Worker processes (default :func:`default_workers`, or 1 in quick mode; 1 runs in
-        this process).
+        Worker processes (default :func:`~dynsurf.studies.common.default_workers`, or 1 in
+        quick mode; 1 runs in this process).
+    series : {"csv", "parquet"}
+        Format of the stored time series ``runs/<key>.csv|parquet``.
 
     Returns
     -------
@@ -816,7 +825,7 @@ def reproduce(out: Path, progress: Progress | None = None, *, quick: bool = Fals
     else:
         n_workers = max(1, int(workers))
     outs = Outcomes(run_all(specs, quick=quick, runs_dir=runs_dir, workers=n_workers,
-                            progress=progress))
+                            progress=progress, series=series))
     t_runs = time.perf_counter() - t0
     files = [f for o in outs.all for f in o.files]
     files += figures(outs, fig_dir)
@@ -832,7 +841,7 @@ def reproduce(out: Path, progress: Progress | None = None, *, quick: bool = Fals
              claims_text(claims, finds),
              f"(simulations {t_runs:.1f} s with {n_workers} worker(s); "
              f"total {time.perf_counter() - t0:.1f} s)"]
-    text = "\n\n".join(parts)
+    text = fit_width("\n\n".join(parts))
     root.mkdir(parents=True, exist_ok=True)
     cj = write_text(root / "claims.json", json_text({
         "study": STUDY, "quick": quick, "tie_tolerance": TIE_TOL, "claims": claims,

@@ -77,6 +77,117 @@ class StudyOutput:
     elapsed_s: float = math.nan
 
 
+#: Widest line of the text tables (``tables.txt``, ``table.txt``, the console).
+MAX_WIDTH = 100
+#: Environment variable: worker processes of ``dynsurf reproduce`` (``--workers`` wins).
+WORKERS_ENV = "DYNSURF_WORKERS"
+
+
+def available_cpus() -> int:
+    """CPU cores this process may run on (its affinity mask / cgroup), at least 1."""
+    count = getattr(os, "process_cpu_count", None)  # Python >= 3.13
+    if count is not None:
+        n = count()
+    elif hasattr(os, "sched_getaffinity"):
+        n = len(os.sched_getaffinity(0))
+    else:  # pragma: no cover - platforms without affinity
+        n = os.cpu_count()
+    return max(1, int(n or 1))
+
+
+def default_workers() -> int:
+    """Worker processes of a study: ``$DYNSURF_WORKERS`` if set, else :func:`available_cpus`.
+
+    Raises
+    ------
+    ValueError
+        ``DYNSURF_WORKERS`` is not a whole number >= 1 (one line naming it).
+    """
+    env = os.environ.get(WORKERS_ENV, "").strip()
+    if env:
+        try:
+            n = int(env)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise ValueError(f"{WORKERS_ENV} must be a whole number >= 1 (got {env!r})")
+        return n
+    return available_cpus()
+
+
+def series_file(res: Any, stem: Path, series: str = "csv") -> Path:
+    """Write ``res`` (a :class:`~dynsurf.results.result.Result`) as ``stem.csv`` (with
+    :data:`~dynsurf.results.result.CSV_FLOAT_FORMAT`) or ``stem.parquet``; return the path."""
+    from dynsurf.results.result import CSV_FLOAT_FORMAT, SERIES_FORMATS
+
+    if series == "parquet":
+        return res.to_parquet(stem.with_name(stem.name + ".parquet"))
+    if series == "csv":
+        return res.to_csv(stem.with_name(stem.name + ".csv"), float_format=CSV_FLOAT_FORMAT)
+    raise ValueError(f"series must be one of {', '.join(SERIES_FORMATS)} (got {series!r})")
+
+
+def split_table(lines: list[str], cuts: list[int], width: int = MAX_WIDTH) -> list[str]:
+    """Split a fixed-width text table into blocks no wider than ``width``.
+
+    Parameters
+    ----------
+    lines : list of str
+        The header and body lines, aligned in columns.
+    cuts : list of int
+        Column boundaries: ``line[:cuts[0]]`` is the row label, repeated in every block;
+        ``line[cuts[k]:cuts[k + 1]]`` is the k-th column group; ``line[cuts[-1]:]`` is a tail
+        (flags, a status) kept at the end of the last block.
+    width : int
+        Widest block line.
+
+    Returns
+    -------
+    list of str
+        The blocks, one after the other, separated by an empty line (the lines unchanged
+        when they already fit).
+    """
+    if all(len(ln) <= width for ln in lines) or len(cuts) < 2:
+        return lines
+    lead = cuts[0]
+    widths = [b - a for a, b in zip(cuts, cuts[1:], strict=False)]
+    tail = max(len(ln) - cuts[-1] for ln in lines)
+    n = len(widths)
+    for k in range(1, n + 1):  # fewest blocks of near-equal size that fit
+        per = -(-n // k)
+        groups = [list(range(i, min(n, i + per))) for i in range(0, n, per)]
+        sizes = [lead + sum(widths[j] for j in g) for g in groups]
+        sizes[-1] += tail
+        if max(sizes) <= width:
+            break
+    out: list[str] = []
+    for b, g in enumerate(groups):
+        if b:
+            out.append("")
+        for ln in lines:
+            body = "".join(ln[cuts[j]:cuts[j + 1]] for j in g)
+            end = ln[cuts[-1]:] if b == len(groups) - 1 else ""
+            out.append((ln[:lead] + body + end).rstrip())
+    return out
+
+
+def fit_width(text: str, width: int = MAX_WIDTH) -> str:
+    """Wrap every line of ``text`` longer than ``width`` at spaces; a continuation keeps
+    the line's indentation plus four spaces.  Lines that fit are unchanged."""
+    import textwrap
+
+    out: list[str] = []
+    for line in text.splitlines():
+        if len(line) <= width:
+            out.append(line)
+            continue
+        indent = line[:len(line) - len(line.lstrip(" "))]
+        out += textwrap.wrap(line.strip(), width=width, initial_indent=indent,
+                             subsequent_indent=indent + "    ", break_long_words=True,
+                             break_on_hyphens=False)
+    return "\n".join(out)
+
+
 def _cell(v: Any) -> str:
     if v is None:
         return ""

@@ -43,7 +43,7 @@ from dynsurf.engine.simulate import simulate
 from dynsurf.results.result import Result, json_text
 from dynsurf.scenarios.loader import load
 from dynsurf.scenarios.schema import Scenario
-from dynsurf.studies.common import Progress, StudyOutput
+from dynsurf.studies.common import Progress, StudyOutput, fit_width
 
 STUDY = "liu2016"
 SCENARIO = "liu2016/mimo3"
@@ -132,7 +132,7 @@ def _f(v: Any, w: int = 9, fmt: str = ".4g") -> str:
 
 def table_text(rows: list[dict[str, Any]]) -> str:
     """The per-run, per-subsystem table as terminal text."""
-    head = (f"{'scheme':<24}{'j':>2}{'min margin':>11}{'rel.':>8}{'at t':>8}{'1st viol.':>10}"
+    head = (f"{'j':>3}{'min margin':>11}{'rel.':>8}{'at t':>8}{'1st viol.':>10}"
             f"{'t_end':>8}{'max|v|':>9}{'max|u|':>9}{'|v| t>=1':>9}{'RMS e':>9}{'guard':>7}"
             f"{'wall s':>8}")
     lines = ["P2 (Liu, Wang, Zhang 2016), three-subsystem study of eq. 60 (spec §3.6, §3.9):",
@@ -145,13 +145,13 @@ def table_text(rows: list[dict[str, Any]]) -> str:
         if r["scheme"] != last:
             lines.append(f"  {r['scheme']}: {r['status_message']}")
         last = r["scheme"]
-        lines.append(f"{'':<24}{r['subsystem']:>2}{_f(r['min_margin'], 11)}"
+        lines.append(f"{r['subsystem']:>3}{_f(r['min_margin'], 11)}"
                      f"{_f(r['min_rel_margin'], 8, '.3f')}{_f(r['t_min_margin'], 8, '.4f')}"
                      f"{_f(r['t_first_violation'], 10, '.4f')}{_f(r['t_end'], 8, '.4f')}"
                      f"{_f(r['max_abs_v'])}{_f(r['max_abs_u'])}{_f(r['max_abs_v_after_1s'])}"
                      f"{_f(r['rms_e_last5'])}{r['guard_steps']:>7d}"
                      f"{_f(r['wall_time_s'], 8, '.3f')}")
-    return "\n".join(lines)
+    return fit_width("\n".join(lines))
 
 
 def thin(res: Result, max_samples: int = MAX_STORED) -> Result:

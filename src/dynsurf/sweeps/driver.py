@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import os
-import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -23,6 +21,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from dynsurf.core.atomic import write_text
+from dynsurf.progress import ProgressBar
 from dynsurf.scenarios.loader import scenario_dict, with_overrides
 from dynsurf.studies.common import stop_children_on_signals
 from dynsurf.sweeps import executors as ex
@@ -75,64 +74,6 @@ class SweepReport:
     def complete(self) -> bool:
         """True when every chunk of the sweep is in the store."""
         return self.skipped + self.computed == self.n_chunks
-
-
-class Progress:
-    """A single stderr line: runs done / total, rate and ETA (redrawn in place on a tty)."""
-
-    def __init__(self, name: str, total: int, done: int, stream: IO[str] | None = None,
-                 enabled: bool = True) -> None:
-        self.name, self.total, self.done0, self.done = name, total, done, done
-        self.stream = stream if stream is not None else sys.stderr
-        self.enabled = enabled
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.t0 = time.perf_counter()
-        self._last = -math.inf
-        self._printed = False
-
-    def line(self) -> str:
-        """The current progress text."""
-        el = time.perf_counter() - self.t0
-        new = self.done - self.done0
-        rate = new / el if el > 0 and new > 0 else math.nan
-        left = self.total - self.done
-        eta = left / rate if rate > 0 else math.nan
-        pct = 100.0 * self.done / self.total if self.total else 100.0
-        r = f"{rate:.3g} runs/s" if math.isfinite(rate) else "– runs/s"
-        return (f"{self.name}: {self.done}/{self.total} runs ({pct:.1f} %)  {r}  "
-                f"ETA {_hms(eta)}  elapsed {_hms(el)}")
-
-    def update(self, n: int) -> None:
-        """Count ``n`` more runs done and redraw (throttled)."""
-        self.done += n
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        every = 0.2 if self.tty else 10.0
-        if now - self._last >= every or self.done >= self.total:
-            self._last = now
-            self._draw()
-
-    def _draw(self) -> None:
-        if self.tty:
-            self.stream.write("\r\x1b[2K" + self.line())
-        else:
-            self.stream.write(self.line() + "\n")
-        self.stream.flush()
-        self._printed = True
-
-    def close(self) -> None:
-        """Finish the line."""
-        if self.enabled and self.tty and self._printed:
-            self.stream.write("\n")
-            self.stream.flush()
-
-
-def _hms(s: float) -> str:
-    if not math.isfinite(s):
-        return "–"
-    s = int(round(s))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
 
 
 def default_out(loaded: LoadedSpec) -> Path:
@@ -220,7 +161,8 @@ def run_sweep(spec: str | Path | LoadedSpec, out: str | Path | None = None, *,
         todo = [k for k in range(plan.n_chunks) if k not in done]
         runs_done = sum(len(plan.chunk_runs(k)) for k in done)
         tasks = _tasks(plan, todo)
-        bar = Progress(loaded.name, plan.n_runs, runs_done, stream, progress and bool(todo))
+        bar = ProgressBar(plan.n_runs, loaded.name, stream, initial=runs_done,
+                          enabled=progress and bool(todo))
         me = os.getpid()
 
         def on_result(res: dict[str, Any]) -> None:
