@@ -503,7 +503,7 @@ def test_reproduce_all_reports_a_failed_study_and_exits_1(monkeypatch, capsys, t
     assert "dynsurf: study liu2016 failed: ValueError: bad bound" in cap.err
     assert "fake chen tables" in cap.out and "Traceback" not in cap.err
     n = chen2016.planned_runs() + liu2016.planned_runs()
-    assert f"[2/{n} runs" in cap.err and "[3/" not in cap.err  # one counter for both
+    assert f": 2/{n} runs" in cap.err and f": 3/{n}" not in cap.err  # one counter for both
     with (tmp_path / "metrics.csv").open(encoding="utf-8") as fh:
         assert [r["study"] for r in csv.DictReader(fh)] == ["chen2016"]
 
@@ -519,7 +519,7 @@ def test_reproduce_all_quick_runs_both_studies(tmp_path):
     assert rc == 0, err
     assert out.index("P1 — Chen") < out.index("P2 (Liu") < out.index("wrote ")
     n = chen2016.planned_runs() + liu2016.planned_runs()
-    assert f"[{n}/{n} runs" in err
+    assert f": {n}/{n} runs (100 %)" in err and "\r" not in err
     with (tmp_path / "metrics.csv").open(encoding="utf-8") as fh:
         studies = [r["study"] for r in csv.DictReader(fh)]
     assert studies.count("chen2016") == chen2016.planned_runs()

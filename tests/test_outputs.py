@@ -425,3 +425,42 @@ def test_plot_of_an_unknown_signal_names_it_and_lists_the_available_ones():
         res.plot("typo")
     with pytest.raises(ValueError, match="'nope'"):
         res.plot("y", "nope")
+
+
+# ----------------------------------------------------------------------------- notebook display
+def _html_table(html: str) -> None:
+    assert html.startswith("<table") and html.endswith("</table>")
+    assert html.count("<tr>") >= 3 and "<script" not in html
+
+
+def test_scenario_result_and_batch_reprs_are_short_and_have_an_html_table():
+    sc = ds.scenario(SMD).with_(**{"simulation.t_final": 0.2, "actuator.v_max": 9.0})
+    res = ds.simulate(sc)
+    batch = ds.simulate_batch(sc, [{"actuator.v_max": v} for v in (8.0, 9.0, 10.0)])
+    mimo = ds.simulate(ds.scenario("liu2016/mimo3").with_(**{"simulation.t_final": 0.05}))
+    for obj in (sc, res, batch, mimo):
+        text = repr(obj)
+        assert len(text) < 300 and text.count("\n") <= 2, text
+        _html_table(obj._repr_html_())
+    assert SMD in repr(sc) and "actuator.v_max" in repr(sc)  # the override is named
+    assert "ok" in repr(res) and f"IAE = {res.metrics()['IAE']:.4g}" in repr(res)
+    assert "3 runs" in repr(batch) and "3 ok" in repr(batch)
+    assert "&lt;" not in sc._repr_html_() or "<" in sc.scenario.description  # escaped text
+
+
+def test_result_to_parquet_round_trips_every_signal(tmp_path):
+    pq = pytest.importorskip("pyarrow.parquet", reason="Parquet needs pyarrow (sweep extra)")
+    res = ds.simulate(ds.scenario(SMD).with_(**{"simulation.t_final": 0.1}))
+    path = res.to_parquet(tmp_path / "r.parquet")
+    table = pq.read_table(path)
+    assert table.column_names == ["t", *res.names]
+    assert (table.column("t").to_numpy() == res.t).all()
+    assert (table.column("e").to_numpy() == res["e"]).all()  # float64, no rounding
+    meta = json.loads(table.schema.metadata[b"dynsurf.meta"])
+    assert meta["status"]["name"] == "ok"
+    res.save(tmp_path, "s", series="csv")
+    first = (tmp_path / "s.csv").read_text(encoding="utf-8").splitlines()[2].split(",")
+    digits = [c.lstrip("-").split("e")[0].replace(".", "").lstrip("0") for c in first]
+    assert max(map(len, digits)) <= 9  # 9 significant digits (CSV_FLOAT_FORMAT)
+    with pytest.raises(ValueError, match="series must be one of parquet, csv"):
+        res.save(tmp_path, "x", series="xlsx")

@@ -28,9 +28,6 @@ from tqdm import tqdm
 LOG_EVERY_S = 10.0
 #: Longest plain line written (the message of the last run is cut to fit).
 MAX_LINE = 100
-_LOG_FORMAT = ("{desc}: {n_fmt}/{total_fmt} {unit} ({percentage:.0f} %), {rate_fmt}, "
-               "elapsed {elapsed}, ETA {remaining}")
-_LOG_FORMAT_NO_TOTAL = "{desc}: {n_fmt} {unit}, {rate_fmt}, elapsed {elapsed}"
 
 
 def is_tty(stream: IO[str]) -> bool:
@@ -106,13 +103,16 @@ class ProgressBar:
     def line(self) -> str:
         """The current progress text (one line, at most :data:`MAX_LINE` characters)."""
         elapsed = time.perf_counter() - self.t0
-        fmt = _LOG_FORMAT if self.total else _LOG_FORMAT_NO_TOTAL
         new = self.done - self.done0
-        rate = new / elapsed if elapsed > 0 and new > 0 else None
-        text = tqdm.format_meter(self.done, self.total, elapsed, unit=" " + self.unit,
-                                 prefix=self.desc, bar_format=fmt, rate=rate,
-                                 initial=self.done0)
-        text = text.replace("  ", " ")
+        rate = new / elapsed if elapsed > 0 and new > 0 else 0.0
+        fi = tqdm.format_interval
+        if self.total:
+            pct = 100.0 * self.done / self.total
+            eta = fi((self.total - self.done) / rate) if rate > 0 else "?"
+            text = (f"{self.desc}: {self.done}/{self.total} {self.unit} ({pct:.0f} %), "
+                    f"elapsed {fi(elapsed)}, ETA {eta}")
+        else:
+            text = f"{self.desc}: {self.done} {self.unit}, elapsed {fi(elapsed)}"
         if self._message and len(text) + 3 < MAX_LINE:
             text = f"{text}: {self._message}"
         return text[:MAX_LINE]

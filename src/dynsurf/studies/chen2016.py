@@ -248,9 +248,9 @@ def thin(res: Result, max_samples: int = MAX_STORED) -> Result:
 
 
 def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None,
-            series: str = "csv") -> RunOutcome:
+            series_format: str = "csv") -> RunOutcome:
     """Simulate one run, compute its metrics and quantities, and store its time series
-    (``series``: ``"csv"`` or ``"parquet"``, :meth:`Result.save`'s formats)."""
+    (``series_format``: ``"csv"`` or ``"parquet"``, :meth:`Result.save`'s formats)."""
     t0 = time.perf_counter()
     sc = run_scenario(spec, quick)
     res = simulate(sc, on_failure="ignore")
@@ -262,7 +262,7 @@ def execute(spec: RunSpec, quick: bool = False, runs_dir: str | None = None,
     if runs_dir is not None:
         d = Path(runs_dir)
         d.mkdir(parents=True, exist_ok=True)
-        files.append(series_file(stored, d / spec.key, series))
+        files.append(series_file(stored, d / spec.key, series_format))
         meta = res.meta()
         meta["metrics"] = met
         meta["quantities"] = q
