@@ -1,3 +1,13 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#   kernelspec:
+#     name: python3
+#     display_name: Python 3
+# ---
+
+# %%
 """Each paper's controller behind the other paper's actuator, against its own case.
 
 Two built-in scenarios swap the actuators of the two papers (docs/plants.md, "Cross-paper
@@ -18,8 +28,6 @@ printed in words.  Run it from anywhere: ``python examples/cross_paper.py``.
 """
 
 from __future__ import annotations
-
-import sys
 
 import numpy as np
 
@@ -199,5 +207,6 @@ def main() -> int:
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+# %%
+if __name__ == "__main__":  # also in a notebook
+    main()

@@ -1,26 +1,36 @@
-"""Bring your own plant: a scenario file, the same scenario built in Python, and a batch.
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#   kernelspec:
+#     name: python3
+#     display_name: Python 3
+# ---
 
-The plant is the non-affine pure-feedback system of ``examples/my_plant.toml``
-(docs/plants.md, "A plant in TOML")::
+# %% [markdown]
+# # Your own plant
+#
+# Bring your own plant: a scenario file, the same scenario built in Python, and a batch.
+#
+# The plant is the non-affine pure-feedback system of ``examples/my_plant.toml``
+# (docs/plants.md, "A plant in TOML")::
+#
+#     x1' = a*x1 + x2 + b*x2**3
+#     x2' = -x1 + (1 + b*cos(x1))*v,        y = x1
+#
+# under P1's scheme S1 behind a 10 N saturation.  The script
+#
+# 1. loads the TOML file, simulates it and prints its metrics;
+# 2. builds the same scenario as a plain dict (:func:`scenario_dict`), validates it with
+#    :func:`dynsurf.from_dict` and checks that it gives the same run, to the last bit;
+# 3. runs :func:`dynsurf.simulate_batch` over the plant parameter ``a`` (the open-loop
+#    instability) and prints one row per run.
+#
+# Changing parameter values never recompiles the plant: every run of the batch calls the same
+# compiled function.  Run it from anywhere: ``python examples/own_plant.py``.  It exits with 1
+# if a check fails.
 
-    x1' = a*x1 + x2 + b*x2**3
-    x2' = -x1 + (1 + b*cos(x1))*v,        y = x1
-
-under P1's scheme S1 behind a 10 N saturation.  The script
-
-1. loads the TOML file, simulates it and prints its metrics;
-2. builds the same scenario as a plain dict (:func:`scenario_dict`), validates it with
-   :func:`dynsurf.from_dict` and checks that it gives the same run, to the last bit;
-3. runs :func:`dynsurf.simulate_batch` over the plant parameter ``a`` (the open-loop
-   instability) and prints one row per run.
-
-Changing parameter values never recompiles the plant: every run of the batch calls the same
-compiled function.  Run it from anywhere: ``python examples/own_plant.py``.  It exits with 1
-if a check fails.
-"""
-
-from __future__ import annotations
-
+# %%
 import sys
 import time
 from pathlib import Path
@@ -28,7 +38,7 @@ from typing import Any
 
 import dynsurf as ds
 
-HERE = Path(__file__).resolve().parent
+HERE = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()  # notebook
 #: Metrics printed for the single run.
 METRICS = ("IAE", "ISDE", "IAV", "ISDV", "max_abs_e", "RMS_e", "max_abs_v")
 #: Values of ``plant.params.a`` swept by the batch (1.0 is the file's value).
@@ -81,50 +91,55 @@ def _status(st: ds.Status) -> str:
     return "ok" if st.ok else f"{st.name} at t {st.time:.4g} s ({st.where})"
 
 
-def main() -> int:
-    """Run the three parts; print the results.
+# %% [markdown]
+# ## 1. The TOML file
+#
+# Load `my_plant.toml`, simulate it, print its metrics.
 
-    Returns
-    -------
-    int
-        0 when every check holds, 1 otherwise.
-    """
-    failures: list[str] = []
+# %%
+failures: list[str] = []
+sc = ds.load(HERE / "my_plant.toml")
+res = ds.simulate(sc)
+met = res.metrics()
+print(f"{sc.scenario.name} (examples/my_plant.toml): {_status(res.status)}")
+for name in METRICS:
+    print(f"  {name} = {met[name]:.6g}")
 
-    # 1. the TOML file
-    sc = ds.load(HERE / "my_plant.toml")
-    res = ds.simulate(sc)
-    met = res.metrics()
-    print(f"{sc.scenario.name} (examples/my_plant.toml): {_status(res.status)}")
-    for name in METRICS:
-        print(f"  {name} = {met[name]:.6g}")
+# %% [markdown]
+# ## 2. The same scenario, built in Python
+#
+# A plain dict validated by `ds.from_dict` gives the same scenario and the same run, to the
+# last bit.
 
-    # 2. the same scenario, built in Python
-    sc_py = ds.from_dict(scenario_dict())
-    met_py = ds.simulate(sc_py).metrics()
-    same = sc_py.model_dump() == sc.model_dump() and met_py == met
-    print(f"the dict built in Python gives the same scenario and metrics: {same}")
-    if not same:
-        failures.append("from_dict(scenario_dict()) differs from my_plant.toml")
+# %%
+sc_py = ds.from_dict(scenario_dict())
+met_py = ds.simulate(sc_py).metrics()
+same = sc_py.model_dump() == sc.model_dump() and met_py == met
+print(f"the dict built in Python gives the same scenario and metrics: {same}")
+if not same:
+    failures.append("from_dict(scenario_dict()) differs from my_plant.toml")
 
-    # 3. a batch over a plant parameter (no recompilation: only values change)
-    t0 = time.perf_counter()
-    br = ds.simulate_batch(sc, [{"plant.params.a": a} for a in A_VALUES])
-    wall = time.perf_counter() - t0
-    print(f"simulate_batch over plant.params.a ({len(br)} runs, {wall:.2f} s):")
-    print(f"  {'a':>5}  {'IAE':>10}  {'RMS e':>10}  status")
-    for a, m, st in zip(A_VALUES, br.metrics, br.status, strict=True):
-        print(f"  {a:5.2f}  {m['IAE']:10.4g}  {m['RMS_e']:10.4g}  {_status(st)}")
-    base_row = br.metrics[A_VALUES.index(sc.plant.params["a"])]
-    if base_row != met:
-        failures.append("the batch run at the file's a differs from ds.simulate")
-    print(f"the batch run at the file's a ({sc.plant.params['a']}) equals ds.simulate: "
-          f"{base_row == met}")
+# %% [markdown]
+# ## 3. A batch over a plant parameter
+#
+# No recompilation: only values change between the runs.
 
-    for f in failures:
-        print(f"CHECK FAILED: {f}", file=sys.stderr)
-    return 1 if failures else 0
+# %%
+t0 = time.perf_counter()
+br = ds.simulate_batch(sc, [{"plant.params.a": a} for a in A_VALUES])
+wall = time.perf_counter() - t0
+print(f"simulate_batch over plant.params.a ({len(br)} runs, {wall:.2f} s):")
+print(f"  {'a':>5}  {'IAE':>10}  {'RMS e':>10}  status")
+for a, m, st in zip(A_VALUES, br.metrics, br.status, strict=True):
+    print(f"  {a:5.2f}  {m['IAE']:10.4g}  {m['RMS_e']:10.4g}  {_status(st)}")
+base_row = br.metrics[A_VALUES.index(sc.plant.params["a"])]
+if base_row != met:
+    failures.append("the batch run at the file's a differs from ds.simulate")
+print(f"the batch run at the file's a ({sc.plant.params['a']}) equals ds.simulate: "
+      f"{base_row == met}")
 
-
-if __name__ == "__main__":
-    sys.exit(main())
+# %%
+for f in failures:
+    print(f"CHECK FAILED: {f}", file=sys.stderr)
+if failures:
+    sys.exit(1)

@@ -1,3 +1,13 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#   kernelspec:
+#     name: python3
+#     display_name: Python 3
+# ---
+
+# %%
 """A 1 kHz control loop in real time: dynsurf's controller against a plant in another thread.
 
 The plant (the scenario's spring–mass–damper and its saturation, integrated by dynsurf's RK4
@@ -85,9 +95,10 @@ def main(seconds: float = 2.0) -> dict[str, float]:
     return stats
 
 
-if __name__ == "__main__":
+# %%
+if __name__ == "__main__":  # also in a notebook (its kernel's own arguments are ignored)
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=2.0)
-    args = ap.parse_args()
+    args, _ = ap.parse_known_args()
     for name, value in main(args.seconds).items():
         print(f"  {name} = {value:.6g}")

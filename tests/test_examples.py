@@ -1,7 +1,10 @@
 """The examples of ``examples/`` run, and the cross-paper scenarios do what docs/plants.md says.
 
-* every ``examples/*.py`` runs in a subprocess (the interpreter running the tests, from the
-  repository root) and exits 0, and every ``name = value`` line it prints holds finite numbers;
+* every ``examples/*.py`` is a jupytext "percent" script (it opens as a notebook: a header
+  and ``# %%`` cells) and runs in a subprocess (the interpreter running the tests, from the
+  repository root, with ``DYNSURF_EXAMPLES_QUICK=1`` for short runs) and exits 0, and every
+  ``name = value`` line it prints holds finite numbers; an example whose optional extra is
+  not installed (the Dask sweep) is skipped with the reason;
 * every ``examples/*.toml`` loads with :func:`dynsurf.load` and simulates to its horizon;
 * the code of docs/plants.md runs: its Python blocks in order, in one namespace (their
   ``assert`` lines check what the text says), its full TOML scenario is ``my_plant.toml``
@@ -14,6 +17,7 @@
 from __future__ import annotations
 
 import math
+import os
 import re
 import subprocess
 import sys
@@ -44,7 +48,15 @@ REQUIRED = {
                        "sub3.min_rel_margin", "sub2.max_abs_u", "sub3.max_abs_u_after_1s"},
     "realtime_loop.py": {"samples", "overruns", "latency_median_us", "latency_p99_us",
                          "abs_e_end"},
+    "reproduce_table.py": {"S1.IAE", "S2.ISDE", "S3.IAV", "S1.ISDV"},
+    "monte_carlo.py": {"runs", "runs_ok", "IAE_median", "IAE_p95", "corr_m_IAE"},
+    "dask_sweep.py": {"runs", "chunks_computed", "complete", "IAE_max",
+                      "chunks_skipped_on_rerun"},
+    "tuning.py": {"evaluations", "objective", "feasible", "tuned.objective",
+                  "start.objective"},
 }
+#: Modules an example needs beyond the core dependencies (an optional extra).
+NEEDS = {"dask_sweep.py": ("distributed", "pyarrow")}
 
 
 def _metrics(stdout: str) -> dict[str, list[float]]:
@@ -69,9 +81,30 @@ def test_every_example_is_listed_in_the_readme():
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=[p.name for p in SCRIPTS])
-def test_example_script_runs_and_prints_finite_metrics(script):
+def test_example_is_a_jupytext_percent_script(script):
+    text = script.read_text(encoding="utf-8")
+    assert text.startswith("# ---\n# jupyter:\n"), f"{script.name}: no jupytext header"
+    assert "#     formats: py:percent" in text.split("# ---", 2)[1]
+    cells = re.findall(r"^# %%( \[markdown\])?$", text, re.M)
+    assert cells and any(c == "" for c in cells), f"{script.name}: no '# %%' code cell"
+
+
+def test_the_required_examples_exist():
+    names = {p.name for p in SCRIPTS}
+    assert {"reproduce_table.py", "own_plant.py", "monte_carlo.py", "dask_sweep.py",
+            "tuning.py"} <= names
+
+
+@pytest.mark.parametrize("script", SCRIPTS, ids=[p.name for p in SCRIPTS])
+def test_example_script_runs_and_prints_finite_metrics(script, tmp_path):
+    import importlib.util
+
+    missing = [m for m in NEEDS.get(script.name, ()) if importlib.util.find_spec(m) is None]
+    if missing:
+        pytest.skip(f"{script.name} needs {', '.join(missing)} (pip install 'dynsurf[sweep]')")
+    env = dict(os.environ, DYNSURF_EXAMPLES_QUICK="1", DYNSURF_EXAMPLES_OUT=str(tmp_path))
     proc = subprocess.run([sys.executable, str(script)], cwd=ROOT, capture_output=True,
-                          text=True, timeout=600)
+                          text=True, timeout=600, env=env)
     assert proc.returncode == 0, f"{script.name} exited {proc.returncode}:\n{proc.stderr[-3000:]}"
     found = _metrics(proc.stdout)
     assert len(found) >= 5, f"{script.name} printed too few metrics:\n{proc.stdout}"
