@@ -63,10 +63,10 @@ with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False
                               dashboard_address=None, silence_logs=40) as cluster, \
         distributed.Client(cluster) as client:
     report = run_sweep(spec, OUT / "results", scheduler=client, progress=False)
-print(f"runs = {report.n_runs}")
-print(f"chunks = {report.n_chunks}")
-print(f"chunks_computed = {report.computed}")
-print(f"complete = {int(report.complete)}")
+print(f"  runs = {report.n_runs}")
+print(f"  chunks = {report.n_chunks}")
+print(f"  chunks_computed = {report.computed}")
+print(f"  complete = {int(report.complete)}")
 
 # %% [markdown]
 # The rows, one per run: the swept values, the metrics and the status.
@@ -75,11 +75,11 @@ print(f"complete = {int(report.complete)}")
 rows = read_results(OUT / "results").to_pydict()
 for v, k, iae in zip(rows["actuator.v_max"], rows["plant.params.k"], rows["IAE"], strict=True):
     print(f"  IAE.vmax{v:g}.k{k:g} = {iae:.6g}")
-print(f"IAE_max = {max(rows['IAE']):.6g}")
+print(f"  IAE_max = {max(rows['IAE']):.6g}")
 
 # %% [markdown]
 # Running it again skips every finished chunk (nothing is recomputed):
 
 # %%
 again = run_sweep(spec, OUT / "results", workers=0, progress=False)
-print(f"chunks_skipped_on_rerun = {again.skipped}")
+print(f"  chunks_skipped_on_rerun = {again.skipped}")

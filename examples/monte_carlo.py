@@ -41,12 +41,12 @@ print(batch)  # one line (in a notebook, `batch` alone shows a small table)
 # %%
 iae = batch.metric("IAE")
 ok = batch.ok
-print(f"runs = {len(batch)}")
-print(f"runs_ok = {int(ok.sum())}")
-print(f"IAE_median = {np.median(iae[ok]):.6g}")
-print(f"IAE_p05 = {np.percentile(iae[ok], 5):.6g}")
-print(f"IAE_p95 = {np.percentile(iae[ok], 95):.6g}")
-print(f"wall_s = {batch.wall_time_s:.3g}")
+print(f"  runs = {len(batch)}")
+print(f"  runs_ok = {int(ok.sum())}")
+print(f"  IAE_median = {np.median(iae[ok]):.6g}")
+print(f"  IAE_p05 = {np.percentile(iae[ok], 5):.6g}")
+print(f"  IAE_p95 = {np.percentile(iae[ok], 95):.6g}")
+print(f"  wall_s = {batch.wall_time_s:.3g}")
 
 # %% [markdown]
 # The distribution of the IAE, and the IAE against the drawn mass (with the saturation
@@ -63,4 +63,4 @@ path = OUT / "monte_carlo_iae.png"
 fig.savefig(path, dpi=120)
 plt.close(fig)
 print(f"figure: {path}")
-print(f"corr_m_IAE = {np.corrcoef(m[ok], iae[ok])[0, 1]:.4g}")
+print(f"  corr_m_IAE = {np.corrcoef(m[ok], iae[ok])[0, 1]:.4g}")

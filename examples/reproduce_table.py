@@ -24,7 +24,7 @@ from dynsurf.studies import chen2016
 CASE = "smd-case1"
 specs = [s for s in chen2016.plan() if s.case == CASE and s.role == "nominal"]
 sc = chen2016.case_scenario(CASE)
-print(f"{CASE}: {sc.scenario.description}")
+print(f"{CASE}: {sc.scenario.description}".replace(" = ", ": "))  # name = value lines are results
 print(f"runs: {', '.join(s.scheme for s in specs)} at v_max {specs[0].v_max:g} N")
 
 # %% [markdown]
@@ -44,16 +44,19 @@ for o in outcomes:
 # %%
 for o in outcomes:
     paper = chen2016.paper_values(o.spec)
+    label = o.spec.scheme.replace("-", "_")  # S2-nr -> S2_nr
     for k in ("IAE", "ISDE", "IAV", "ISDV"):
         ours, theirs = o.metrics[k], paper.get(k)
         if theirs:
             dev = 100 * chen2016.rel_dev(ours, theirs)
-            print(f"  {o.spec.scheme}.{k} = {ours:.6g} -> {theirs:.6g} ({dev:+.2f} %)")
+            print(f"  {label}.{k} = {ours:.6g} -> {theirs:.6g} ({dev:+.2f} %)")
         else:
-            print(f"  {o.spec.scheme}.{k} = {ours:.6g}")
+            print(f"  {label}.{k} = {ours:.6g}")
 
 # %% [markdown]
-# The same table as `dynsurf reproduce` prints it (at most 100 columns wide).
+# The same table as `dynsurf reproduce` prints it (at most 100 columns wide; its two title
+# lines are left out here).
 
 # %%
-print(chen2016.table_text(chen2016.Outcomes(outcomes), CASE))
+table = chen2016.table_text(chen2016.Outcomes(outcomes), CASE)
+print("\n".join(table.splitlines()[2:]))

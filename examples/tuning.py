@@ -35,11 +35,12 @@ print(spec["description"])
 
 # %%
 res = ds.tune(spec)            # no out=: nothing is written (pass a folder to keep and resume)
-print(f"evaluations = {res.evaluations}")
-print(f"objective = {res.objective:.6g}")
-print(f"feasible = {int(res.feasible)}")
-for path, value in res.values.items():
-    print(f"  {path} = {res.start[path]:.4g} -> {value:.4g}")
+print(f"  evaluations = {res.evaluations}")
+print(f"  objective = {res.objective:.6g}")
+print(f"  feasible = {int(res.feasible)}")
+for path, value in res.values.items():  # start -> tuned
+    label = path.replace("[", ".").replace("]", "")  # controller.k[0] -> controller.k.0
+    print(f"  {label} = {res.start[path]:.4g} -> {value:.4g}")
 
 # %% [markdown]
 # Validation on fresh draws: the tuned gains against the starting ones (the scenario's).

@@ -156,7 +156,7 @@ def test_run_without_overrides_prints_the_description_unmarked(capsys):
     assert "overrides (--set, 1):" in out
     sc = ds.scenario("chen2016/fj-step")
     assert sc.scenario.description in out
-    assert "plant: " in out.splitlines()[0]
+    assert "(plant: expr)" in out.splitlines()[0]
 
 
 def test_runs_with_other_overrides_into_one_out_keep_both(capsys, tmp_path):
@@ -219,7 +219,7 @@ def test_a_python_plant_run_records_its_plant_kind():
     plant = ds.PythonPlant(f, order=2, x0=[0.0, 0.0])
     sc = ds.scenario("chen2016/smd-case1").with_(**{"simulation.t_final": 0.05})
     res = ds.simulate(sc, plant=plant, on_failure="ignore")
-    assert res.scenario["plant"]["kind"] == "python"
+    assert res.scenario["plant"]["type"] == "python"  # not the scenario's "expr" plant
     assert res.scenario["plant"]["function"].endswith("f")
     base = ds.simulate(sc)
     assert base.scenario["plant"] != res.scenario["plant"]
@@ -520,6 +520,8 @@ def test_reproduce_all_quick_runs_both_studies(tmp_path):
     assert out.index("P1 — Chen") < out.index("P2 (Liu") < out.index("wrote ")
     n = chen2016.planned_runs() + liu2016.planned_runs()
     assert f": {n}/{n} runs (100 %)" in err and "\r" not in err
+    for text in (out, (tmp_path / "liu2016" / "table.txt").read_text(encoding="utf-8")):
+        assert max(len(ln) for ln in text.splitlines()) <= 100
     with (tmp_path / "metrics.csv").open(encoding="utf-8") as fh:
         studies = [r["study"] for r in csv.DictReader(fh)]
     assert studies.count("chen2016") == chen2016.planned_runs()

@@ -260,7 +260,8 @@ def _print_overrides(sc: Any, overrides: dict[str, Any], stdout: TextIO) -> None
 
 
 def _plant_kind(res: Any) -> str:
-    return str(res.scenario.get("plant", {}).get("kind", "?"))
+    """The plant that ran: its ``type`` (``expr``, ``python``, ``function``, …)."""
+    return str(res.scenario.get("plant", {}).get("type", "?"))
 
 
 def cmd_run(args: argparse.Namespace, stdout: TextIO) -> int:

@@ -154,14 +154,14 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
 def user_plant_record(plant: Any) -> dict[str, Any]:
     """What a result records as its ``plant`` when ``simulate(..., plant=...)`` replaced it.
 
-    ``kind`` is ``"function"`` (a :func:`dynsurf.plant` numba function) or ``"python"`` (a
-    :class:`~dynsurf.PythonPlant`), never the replaced scenario's kind; such a result cannot
+    ``type`` is ``"function"`` (a :func:`dynsurf.plant` numba function) or ``"python"`` (a
+    :class:`~dynsurf.PythonPlant`), never the replaced scenario's plant; such a result cannot
     be rerun from its files alone (the plant is code, not data).
     """
     kind = "function" if hasattr(plant, "compiled") else "python"
     fn = getattr(plant, "f", None)
     name = getattr(fn, "__qualname__", None) or getattr(fn, "__name__", type(plant).__name__)
-    rec: dict[str, Any] = {"kind": kind, "function": str(name)}
+    rec: dict[str, Any] = {"type": kind, "function": str(name)}
     desc = getattr(plant, "description", "")
     if desc:
         rec["description"] = str(desc)

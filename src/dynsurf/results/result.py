@@ -199,8 +199,7 @@ class Result:
                                               ("IAE", "ISDE", "IAV", "max_abs_e") if k in met)))
         elif met:
             rows.append(("metrics", f"{len(met)} subsystems (loop_metrics())"))
-        rows.append(("plant", str(self.scenario.get("plant", {}).get("kind")
-                                  or self.scenario.get("plant", {}).get("type", "?"))))
+        rows.append(("plant", str(self.scenario.get("plant", {}).get("type", "?"))))
         wall = self.settings.get("wall_time_s")
         if isinstance(wall, float) and math.isfinite(wall):
             rows.append(("wall time", f"{num(wall)} s ({self.settings.get('engine', '')})"))

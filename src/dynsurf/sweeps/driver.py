@@ -23,7 +23,7 @@ from typing import IO, Any
 from dynsurf.core.atomic import write_text
 from dynsurf.progress import ProgressBar
 from dynsurf.scenarios.loader import scenario_dict, with_overrides
-from dynsurf.studies.common import stop_children_on_signals
+from dynsurf.studies.common import available_cpus, stop_children_on_signals
 from dynsurf.sweeps import executors as ex
 from dynsurf.sweeps.plan import Plan, make_plan
 from dynsurf.sweeps.spec import LoadedSpec, SweepError, load_spec
@@ -192,7 +192,7 @@ def run_sweep(spec: str | Path | LoadedSpec, out: str | Path | None = None, *,
                                             key=f"dynsurf-{plan.identity[:12]}",
                                             retries=retries)
             else:
-                n_workers = (os.cpu_count() or 1) if workers is None else workers
+                n_workers = available_cpus() if workers is None else workers
                 if n_workers < 0:
                     raise SweepError(f"--workers must be ≥ 0 (got {n_workers})")
                 n_workers = min(n_workers, len(todo))
