@@ -12,8 +12,8 @@ Examples
 
     dynsurf list
     dynsurf run chen2016/smd-case1 --set actuator.v_max=10 --set controller.scheme=S2
-    dynsurf run my.toml --out results/
-    dynsurf reproduce chen2016 --out out/
+    dynsurf run my.toml --out results/          # results/<name>[-<hash of --set>].*
+    dynsurf reproduce chen2016 --out out/ --workers 4 --series csv
 """
 
 from __future__ import annotations
@@ -44,7 +44,8 @@ QUICK_ENV = "DYNSURF_QUICK"
 EXIT_OK = 0
 #: ``reproduce``: a study failed or is unavailable (the others' outputs are still written).
 EXIT_FAILED = 1
-#: Bad input: unknown scenario, bad ``--set`` or option, invalid value, usage error.
+#: Bad input: unknown scenario, bad ``--set`` or option, invalid value, usage error; or
+#: (``run``) the files of the same scenario and overrides already in ``--out`` (``--force``).
 EXIT_USAGE = 2
 #: ``run``: the run stopped early (diverged, bound violated, singular law, invalid step);
 #: its partial results are still printed and written.
@@ -61,7 +62,8 @@ EXIT_CODES_HELP = """\
 exit codes:
   0    ok
   1    reproduce: a study failed or is unavailable (the others are still written)
-  2    bad input (unknown scenario, bad --set or option, invalid value)
+  2    bad input (unknown scenario, bad --set or option, invalid value); run: the same
+       run's files are already in --out (pass --force to overwrite them)
   3    run: the run stopped early (diverged, bound violated, singular, invalid step);
        its partial results are still printed and written
   4    sweep: some rows errored or did not end ok, or chunks were not computed (rerun to
