@@ -188,7 +188,7 @@ class Result:
         n = int(self.t.size)
         span = f"t = {num(float(self.t[0]))} … {num(float(self.t[-1]))} s" if n else "empty"
         rows = [("status", self.status.message),
-                ("samples", f"{n} ({span})"),
+                ("samples", f"{n} samples ({span})"),
                 ("signals", f"{len(self.names)}: {short_list(self.names)}")]
         try:
             met = self.loop_metrics()

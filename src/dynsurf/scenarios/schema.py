@@ -793,7 +793,8 @@ class Scenario(_Strict):
         from dynsurf.core.display import one_line
 
         return one_line("Scenario", self.scenario.name,
-                        [v for k, v in self._summary() if k != "simulation"]
+                        [f"{k}: {v}" if k == "overrides" else v
+                         for k, v in self._summary() if k != "simulation"]
                         + [f"{self.simulation.t_final:g} s"])
 
     def _repr_html_(self) -> str:
