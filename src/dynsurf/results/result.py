@@ -288,7 +288,9 @@ class Result:
         cols += [pa.array(np.ascontiguousarray(self.data[:, i])) for i in range(len(self.names))]
         table = pa.Table.from_arrays(cols, names=["t", *self.names])
         meta = {b"dynsurf.meta": json_text(self.meta(), indent=None).encode("utf-8")}
-        pq.write_table(table.replace_schema_metadata(meta), fh, compression="zstd")
+        # floats compress best split by byte (no dictionary): ~25 % smaller than plain zstd
+        pq.write_table(table.replace_schema_metadata(meta), fh, compression="zstd",
+                       use_dictionary=False, use_byte_stream_split=True)
 
     def _series_writer(self, series: str) -> tuple[str, Any]:
         """``(suffix, writer)`` of a series format of :data:`SERIES_FORMATS`."""
@@ -302,11 +304,11 @@ class Result:
         raise ValueError(f"series must be one of {', '.join(SERIES_FORMATS)} (got {series!r})")
 
     def to_parquet(self, path: str | Path) -> Path:
-        """Write ``t`` and every signal as a Parquet table (float64, zstd); return the path.
+        """Write ``t`` and every signal as a Parquet table (float64, byte-split, zstd).
 
         The scenario, settings and status are in the file's metadata under
         ``dynsurf.meta`` (JSON).  Needs :mod:`pyarrow`; written atomically like
-        :meth:`to_csv`.
+        :meth:`to_csv`.  Returns the path.
         """
         return write_with(path, self._series_writer("parquet")[1])
 
