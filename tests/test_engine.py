@@ -11,6 +11,7 @@ from scipy.linalg import expm
 
 import dynsurf as ds
 from conftest import canonical_linear_plant, p1_dict
+from dynsurf import metrics as M
 from dynsurf.core.layout import DIVERGED, IP_NW
 from dynsurf.engine import dispatch
 from dynsurf.engine.python_plant import PythonPlant
@@ -61,6 +62,24 @@ def test_rk4_is_fourth_order_on_an_exactly_solvable_loop():
         errs.append(np.max(np.abs(got - want)))
     orders = [math.log2(errs[i] / errs[i + 1]) for i in range(2)]
     assert all(3.7 < o < 4.3 for o in orders), (errs, orders)
+
+
+def test_online_metrics_are_fourth_order_like_the_states():
+    # the metric integrands are integrated with the RK4 weights at the stages (|e| split at
+    # its sign changes), so IAE, ISE and ITAE converge with the order of the states; the
+    # trapezoid over the same recorded samples is far less accurate (metrics.py)
+    ref = ds.simulate(_linear_loop(5e-4)).metrics()
+    online, trap = [], []
+    for dt in (0.04, 0.02, 0.01):
+        res = ds.simulate(_linear_loop(dt))
+        assert np.min(res["e"]) < 0.0 < np.max(res["e"])  # e changes sign: |e| has kinks
+        m = res.metrics()
+        online.append([abs(m[k] - ref[k]) for k in ("IAE", "ISE", "ITAE")])
+        trap.append(abs(M.iae(res.t, res["e"]) - ref["IAE"]))
+    online = np.array(online)
+    orders = np.log2(online[:-1] / online[1:])
+    assert np.all(orders > 3.5), (online, orders)
+    assert trap[2] > 100 * online[2, 0], (trap, online[:, 0])
 
 
 def _smd(**kw):

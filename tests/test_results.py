@@ -20,9 +20,12 @@ def test_named_signals_and_metrics(res):
     assert {"y", "y_d", "e", "u", "v", "s1", "s2", "W_norm", "eps_hat"} <= set(res.names)
     assert np.allclose(res["e"], res["y"] - res["y_d"], atol=1e-15)
     m = res.metrics()
-    # the online accumulators equal the pure functions over the stored series, bit for bit
-    assert m["IAE"] == M.iae(res.t, res["e"])
-    assert m["ISDV"] == M.isdv(res.t, res["v"])
+    # the online accumulators integrate the RK4 stage values (fourth order); the pure
+    # functions over the stored series use the trapezoid (metrics.py): equal up to the
+    # trapezoid's O(dt²) error, not bit for bit
+    assert m["IAE"] == pytest.approx(M.iae(res.t, res["e"]), rel=1e-5)
+    assert m["ISDV"] == pytest.approx(M.isdv(res.t, res["v"]), rel=1e-4)
+    assert m["IAE"] != M.iae(res.t, res["e"])
     with pytest.raises(KeyError, match="no signal 'nope'"):
         res["nope"]
 

@@ -1,9 +1,21 @@
 """Performance metrics as pure functions of sampled signals.
 
-All integrals use trapezoidal quadrature over the samples (spec §1.5).  They are computed by
-one accumulator, :func:`acc_update`, which the compiled engine also calls at every accepted
-step; the functions below run the same accumulator over stored arrays, so a metric computed
-online during a batch and one computed afterwards from a result agree to the last bit.
+Two quadrature rules feed the same accumulator row (``ACC_*`` in :mod:`dynsurf.core.layout`)
+and the same metric definitions (:func:`from_acc`, :func:`tracking_metrics`):
+
+* **online** (:func:`acc_step`), what the compiled engine accumulates at every accepted step:
+  the step's integrals of the quadratic through the signal's values at the RK4 stages (start,
+  mean of the two midpoint stages, end stage), i.e. the RK4 weights applied to the integrands
+  as extra quadrature states (fourth order, like the states).  ``|x|`` and ``t|x|`` are
+  integrated exactly piecewise between the quadratic's roots inside the step, so a sign change
+  of ``x`` (a kink of ``|x|``) does not lower the order (docs/performance.md, B1);
+* **offline** (:func:`acc_update`, :func:`acc_series`), for stored samples only (adaptive
+  oracle, results without online accumulators): the trapezoid rule over the samples
+  (spec §1.5), second order.
+
+A metric of a recorded run is the online one (``Result.metrics``); recomputing it from the
+stored series with the functions below gives the trapezoid value, which differs by the
+trapezoid's error (O(dt²)).
 
 Definitions (P1 §Simulations, spec §1.5), over ``[0, T]``::
 
@@ -11,8 +23,8 @@ Definitions (P1 §Simulations, spec §1.5), over ``[0, T]``::
     IAV  = ∫|v| dt          ISDV = ∫(v − v̄)² dt,  v̄ = (1/T)∫v dt
     ISE  = ∫e² dt           ITAE = ∫t|e| dt       RMS = sqrt(ISE/T)
 
-``ISDE`` and ``ISDV`` use ``∫(x − x̄)² = ∫x² − T x̄²``, exact for the trapezoid rule because it
-is linear and integrates constants exactly.
+``ISDE`` and ``ISDV`` use ``∫(x − x̄)² = ∫x² − T x̄²``, exact for both rules because they
+are linear and integrate constants exactly.
 """
 
 from __future__ import annotations
@@ -61,8 +73,97 @@ def acc_update(acc: np.ndarray, t0: float, x0: float, t1: float, x1: float,
 
 
 @njit(cache=True)
+def _abs_quad(a: float, b: float, c: float, t0: float, h: float) -> tuple[float, float]:
+    """``(∫₀¹ |p| ds, ∫₀¹ (t0 + h s)|p| ds)`` of ``p(s) = a + b s + c s²``, exactly.
+
+    The interval is split at the roots of ``p`` inside ``(0, 1)``; on each piece the
+    antiderivatives ``F = ∫p`` and ``G = ∫(t0 + h s) p`` are evaluated in closed form.
+    """
+    r1 = 2.0  # roots inside (0, 1), in increasing order; 2.0 = none
+    r2 = 2.0
+    if c == 0.0 or abs(c) <= 1e-14 * (abs(a) + abs(b)):
+        if b != 0.0:
+            r = -a / b
+            if 0.0 < r < 1.0:
+                r1 = r
+    else:
+        disc = b * b - 4.0 * a * c
+        if disc > 0.0:
+            sq = math.sqrt(disc)
+            qq = -0.5 * (b + sq) if b >= 0.0 else -0.5 * (b - sq)  # no cancellation
+            ra = qq / c
+            rb = a / qq if qq != 0.0 else 2.0
+            lo = min(ra, rb)
+            hi = max(ra, rb)
+            if 0.0 < lo < 1.0:
+                r1 = lo
+                if 0.0 < hi < 1.0:
+                    r2 = hi
+            elif 0.0 < hi < 1.0:
+                r1 = hi
+    iabs = 0.0
+    itabs = 0.0
+    f0 = 0.0
+    g0 = 0.0
+    for k in range(3):
+        s1 = r1 if k == 0 else (r2 if k == 1 else 1.0)
+        if s1 > 1.0:
+            continue
+        f1 = s1 * (a + s1 * (b / 2.0 + s1 * c / 3.0))
+        g1 = t0 * f1 + h * s1 * s1 * (a / 2.0 + s1 * (b / 3.0 + s1 * c / 4.0))
+        iabs += abs(f1 - f0)
+        itabs += abs(g1 - g0)
+        f0 = f1
+        g0 = g1
+    return iabs, itabs
+
+
+@njit(cache=True)
+def acc_step(acc: np.ndarray, t0: float, t1: float, x0: float, xm: float, x1: float,
+             xa: float, t_window: float) -> None:
+    """Add one step ``[t0, t1]`` from the signal's values at the RK4 stages (online rule).
+
+    ``x0``, ``xm``, ``x1`` are the values at the step's start, its midpoint (the mean of the
+    two midpoint stages) and its end stage; ``xa`` is the value at the accepted end point
+    (for ``max |x|``).  ``∫x`` and ``∫x²`` get the RK4 weights ``(1, 4, 1)/6`` (Simpson);
+    ``∫|x|`` and ``∫t|x|`` are the exact integrals of ``|p|`` and ``t|p|``, ``p`` the quadratic
+    through the three values — the same weights when ``p`` keeps its sign over the step, and
+    a split at its roots when it does not (a kink of ``|x|``), which keeps the fourth order.
+    """
+    h = t1 - t0
+    acc[ACC_INT] += h / 6.0 * (x0 + 4.0 * xm + x1)
+    sq = h / 6.0 * (x0 * x0 + 4.0 * xm * xm + x1 * x1)
+    acc[ACC_SQ] += sq
+    a0 = abs(x0)
+    am = abs(xm)
+    a1 = abs(x1)
+    tm = t0 + 0.5 * h
+    # p(s) = x0 + b s + c s², s = (t − t0)/h, through (0, x0), (1/2, xm), (1, x1)
+    b = 4.0 * xm - 3.0 * x0 - x1
+    c = 2.0 * (x0 + x1) - 4.0 * xm
+    same = (x0 > 0.0 and xm > 0.0 and x1 > 0.0) or (x0 < 0.0 and xm < 0.0 and x1 < 0.0)
+    if same and c != 0.0:
+        sv = -b / (2.0 * c)  # vertex of p: a sign change needs it inside and beyond zero
+        if 0.0 < sv < 1.0 and (x0 + 0.5 * b * sv > 0.0) != (x0 > 0.0):
+            same = False
+    if same or (x0 == 0.0 and xm == 0.0 and x1 == 0.0):
+        acc[ACC_ABS] += h / 6.0 * (a0 + 4.0 * am + a1)
+        acc[ACC_TABS] += h / 6.0 * (t0 * a0 + 4.0 * tm * am + t1 * a1)
+    else:
+        iabs, itabs = _abs_quad(x0, b, c, t0, h)
+        acc[ACC_ABS] += h * iabs
+        acc[ACC_TABS] += h * itabs
+    aa = abs(xa)
+    if aa > acc[ACC_MAX]:
+        acc[ACC_MAX] = aa
+    if t0 >= t_window:
+        acc[ACC_WIN_SQ] += sq
+        acc[ACC_WIN_LEN] += h
+
+
+@njit(cache=True)
 def acc_series(t: np.ndarray, x: np.ndarray, t_window: float, acc: np.ndarray) -> None:
-    """Run :func:`acc_update` over a whole sampled signal."""
+    """Run :func:`acc_update` (the trapezoid rule) over a whole sampled signal."""
     acc_start(acc, x[0])
     for i in range(t.size - 1):
         acc_update(acc, t[i], x[i], t[i + 1], x[i + 1], t_window)

@@ -5,9 +5,13 @@ at every RK4 stage.  *sampled*: at every sample instant (a multiple of ``dt``) t
 computed and held, and the controller states take one forward-Euler step of length ``Ts``;
 the plant is integrated with RK4 under the held control in between.
 
-Signals are computed and recorded at accepted steps only, never inside stages.  Metrics are
-accumulated at every accepted step (:func:`dynsurf.metrics.acc_update`) whether or not the
-time series is kept, so a batch needs no memory proportional to the number of steps.
+Signals are recorded at accepted steps only.  Metrics are accumulated at every accepted step
+(:func:`dynsurf.metrics.acc_step`) whether or not the time series is kept, so a batch needs
+no memory proportional to the number of steps.  Their integrands are integrated with the
+order of the states: the RK4 step also takes the metric signals at its stages 2–4 (the
+family's ``stage_signals`` reads them from the evaluation the stage's ``rhs`` just made, at no
+extra evaluation), and the accumulator applies the RK4 weights to them, splitting ``|x|`` at
+its sign changes inside the step (docs/performance.md, B1).
 
 Speed (docs/performance.md).  The step loop allocates nothing: all per-run memory is
 allocated once before it.  numba counts references (atomic increments and decrements) for
@@ -39,7 +43,7 @@ from dynsurf.core.layout import (
     IP_NW,
     OK,
 )
-from dynsurf.metrics import acc_start, acc_update
+from dynsurf.metrics import acc_start, acc_step
 
 
 @njit_norc
@@ -79,6 +83,7 @@ def _check(a: np.ndarray, bound: float, info: np.ndarray, t: float, signals: boo
 # The family functions and the sample step are bound per family by loop_functions(); these
 # placeholders only give the names a module-level meaning.
 fam_init = fam_rhs = fam_control = fam_step_end = fam_signals = _sample = _rk4 = None
+fam_stage_signals = None
 
 
 def _sample_src(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
@@ -95,7 +100,8 @@ def _sample_src(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.nd
 
 def _rk4_src(t: float, dt: float, x: np.ndarray, m: np.ndarray, p: np.ndarray,
              ip: np.ndarray, w: np.ndarray, kk: np.ndarray, use_held: bool,
-             info: np.ndarray) -> int:
+             info: np.ndarray, ss: np.ndarray, metric_idx: np.ndarray,
+             qv: np.ndarray) -> int:
     """One classical RK4 step of the closed loop from ``(t, x)``; the new state in ``kk[4]``.
 
     The engine's only fixed-step scheme, shared by the kernel and the step-by-step drivers
@@ -103,6 +109,12 @@ def _rk4_src(t: float, dt: float, x: np.ndarray, m: np.ndarray, p: np.ndarray,
     stages: the family code is inlined once instead of four times, which keeps the kernel
     (and its compile time) small.  Stage s evaluates at ``t + c_s·dt`` and
     ``x + c_s·dt·k_{s-1}``, with ``c = (0, 1/2, 1/2, 1)``.
+
+    Metric integrands (``metric_idx``, may be empty): after stages 2–4 the family's
+    ``stage_signals`` writes the signals of that stage's evaluation into ``ss``; ``qv[0]``
+    receives the mean of the metric signals at the two midpoint stages and ``qv[1]`` their
+    values at the end stage (:func:`dynsurf.metrics.acc_step` combines them with the RK4
+    weights).
     """
     nx = x.size
     xt = kk[4]
@@ -120,6 +132,16 @@ def _rk4_src(t: float, dt: float, x: np.ndarray, m: np.ndarray, p: np.ndarray,
             ts_ = t + h
         r = fam_rhs(ts_, xt, m, p, ip, kk[s], w, use_held, info)
         st = r if s == 0 else max(st, r)
+        if s > 0 and metric_idx.size > 0:
+            fam_stage_signals(ts_, xt, m, p, ip, ss, w, use_held, info)
+            for j in range(metric_idx.size):
+                val = ss[metric_idx[j]]
+                if s == 1:
+                    qv[0, j] = 0.5 * val
+                elif s == 2:
+                    qv[0, j] += 0.5 * val
+                else:
+                    qv[1, j] = val
     if st != OK:
         return st
     k1 = kk[0]
@@ -175,13 +197,16 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
     own_x = x0.copy()
     own_m = m0.copy()
     own_w = np.zeros(ip[IP_NW])
-    own_s = np.zeros((2, nsig))
+    own_s = np.zeros((3, nsig))
     own_k = np.empty((5, nx))
+    own_q = np.zeros((2, metric_idx.size))
     x = borrowed(own_x)
     m = borrowed(own_m)
     w = borrowed(own_w)
     sig = borrowed(own_s[0])
     sig_prev = borrowed(own_s[1])
+    sig_stage = borrowed(own_s[2])
+    qv = borrowed(own_q)
     kk = borrowed(own_k)
     k1 = kk[0]
     xt = kk[4]
@@ -220,7 +245,7 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
             st = _sample(t, x, m, p, ip, w, k1, ts, info)
             if st != OK:
                 break
-        st = _rk4(t, dt, x, m, p, ip, w, kk, sampled, info)
+        st = _rk4(t, dt, x, m, p, ip, w, kk, sampled, info, sig_stage, metric_idx, qv)
         if st != OK:
             break
         t_new = t0 + (k + 1) * dt
@@ -242,7 +267,7 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
         done = k + 1
         for j in range(metric_idx.size):
             mi = metric_idx[j]
-            acc_update(acc[j], t, sig_prev[mi], t_new, sig[mi], t_window)
+            acc_step(acc[j], t, t_new, sig_prev[mi], qv[0, j], qv[1, j], sig[mi], t_window)
         if record and done % rec_stride == 0:
             for j in range(nsig):
                 sig_rec[n_rec, j] = sig[j]
@@ -271,12 +296,14 @@ def _function(src: Callable[..., Any], name: str, **names: Any) -> _pytypes.Func
 def loop_functions(tag: str, fam: Any) -> tuple[Callable[..., Any], Callable[..., Any]]:
     """Plain-Python ``(run_kernel, sample)`` of the step loop bound to a family's functions.
 
-    ``fam`` has the five family functions ``init, rhs, control, step_end, signals``.
+    ``fam`` has the six family functions ``init, rhs, control, step_end, signals,
+    stage_signals``.
     :func:`make_kernel` compiles the result; Python plants run it interpreted.
     """
     sample = _function(_sample_src, f"_sample_{tag}", fam_control=fam.control,
                        fam_rhs=fam.rhs)
-    rk4 = _function(_rk4_src, f"_rk4_{tag}", fam_rhs=fam.rhs)
+    rk4 = _function(_rk4_src, f"_rk4_{tag}", fam_rhs=fam.rhs,
+                    fam_stage_signals=fam.stage_signals)
     return _function(_run_kernel_src, f"run_kernel_{tag}", fam_init=fam.init, fam_rhs=fam.rhs,
                      fam_step_end=fam.step_end, fam_signals=fam.signals, _sample=sample,
                      _rk4=rk4), sample

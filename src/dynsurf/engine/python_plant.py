@@ -109,6 +109,7 @@ def interpreted_kernel(plant: PythonPlant) -> Callable[..., int]:
         control=_rebind(chen2016.control, _evaluate=ev),
         step_end=chen2016.step_end,
         signals=_rebind(chen2016.signals, _evaluate=ev),
+        stage_signals=chen2016.stage_signals,
     )
     py_kernel, _ = kernel.loop_functions("python_plant", fam)
     return py_kernel

@@ -94,7 +94,8 @@ def _drive_src(op: int, t: float, dt: float, k0: int, n_sub: int, meas: np.ndarr
             w[j] = 0.0
         st = OK
         for k in range(k0, k0 + n_sub):
-            st = _rk4(t + k * dt, dt, x, m, p, ip, w, kk, True, info)
+            # no metric integrands here (empty index): sig and kk only fill the arguments
+            st = _rk4(t + k * dt, dt, x, m, p, ip, w, kk, True, info, sig, held[:0], kk)
             if st != OK:
                 return st
             xt = kk[4]

@@ -469,6 +469,19 @@ def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
                        runtime_flag(False), info)
         if st != OK:
             return st
+    return stage_signals(t, x, m, p, ip, sig, w, use_held, info)
+
+
+@njit_norc
+def stage_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+                  sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
+    """Write the signals of the evaluation the work array holds (the last ``rhs`` at ``(t, x)``).
+
+    :func:`signals` evaluates (or reuses :func:`step_end`'s evaluation) and then calls this;
+    the kernel calls it after the ``rhs`` of an RK4 stage, for the metric integrands at the
+    stages (no second evaluation).  The margin statistics come from the step memory ``m``
+    (last accepted step).
+    """
     wu = ip[I_W_U]
     wv = ip[I_W_V]
     for j in range(ip[I_M]):
