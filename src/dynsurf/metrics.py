@@ -1,6 +1,6 @@
 """Performance metrics as pure functions of sampled signals.
 
-Two quadrature rules feed the same accumulator row (``ACC_*`` in :mod:`dynsurf.core.layout`)
+Three quadrature rules feed the same accumulator row (``ACC_*`` in :mod:`dynsurf.core.layout`)
 and the same metric definitions (:func:`from_acc`, :func:`tracking_metrics`):
 
 * **online** (:func:`acc_step`), what the compiled engine accumulates at every accepted step:
@@ -9,6 +9,8 @@ and the same metric definitions (:func:`from_acc`, :func:`tracking_metrics`):
   as extra quadrature states (fourth order, like the states).  ``|x|`` and ``t|x|`` are
   integrated exactly piecewise between the quadratic's roots inside the step, so a sign change
   of ``x`` (a kink of ``|x|``) does not lower the order (docs/performance.md, B1);
+* **adaptive** (:func:`integrands`, :func:`acc_add`): the compiled Dormand–Prince solver
+  integrates the integrands as extra states under its error control;
 * **offline** (:func:`acc_update`, :func:`acc_series`), for stored samples only (adaptive
   oracle, results without online accumulators): the trapezoid rule over the samples
   (spec §1.5), second order.
@@ -159,6 +161,45 @@ def acc_step(acc: np.ndarray, t0: float, t1: float, x0: float, xm: float, x1: fl
     if t0 >= t_window:
         acc[ACC_WIN_SQ] += sq
         acc[ACC_WIN_LEN] += h
+
+
+#: Number of metric integrands per signal in :func:`integrands` (adaptive solver).
+N_INTEGRANDS = 4
+
+
+@njit(cache=True)
+def integrands(t: float, x: float, out: np.ndarray, o: int) -> None:
+    """The metric integrands ``x, |x|, x², t|x|`` of a signal value at ``t``, in ``out[o:o+4]``.
+
+    The compiled adaptive solver (:mod:`dynsurf.engine.dopri`) integrates them as extra states
+    with error control; :func:`acc_add` turns a step's increments into the accumulator row.
+    """
+    a = abs(x)
+    out[o] = x
+    out[o + 1] = a
+    out[o + 2] = x * x
+    out[o + 3] = t * a
+
+
+@njit(cache=True)
+def acc_add(acc: np.ndarray, q0: np.ndarray, q1: np.ndarray, o: int, t0: float, t1: float,
+            xa: float, t_window: float) -> None:
+    """Add one step of the integrals of :func:`integrands` (``q1[o:o+4] − q0[o:o+4]``).
+
+    ``xa`` is the signal at the accepted end point (``max |x|``); the window counts the steps
+    that start at or after ``t_window`` (the adaptive solver ends a step at ``t_window``).
+    """
+    acc[ACC_INT] += q1[o] - q0[o]
+    acc[ACC_ABS] += q1[o + 1] - q0[o + 1]
+    sq = q1[o + 2] - q0[o + 2]
+    acc[ACC_SQ] += sq
+    acc[ACC_TABS] += q1[o + 3] - q0[o + 3]
+    aa = abs(xa)
+    if aa > acc[ACC_MAX]:
+        acc[ACC_MAX] = aa
+    if t0 >= t_window:
+        acc[ACC_WIN_SQ] += sq
+        acc[ACC_WIN_LEN] += t1 - t0
 
 
 @njit(cache=True)

@@ -134,6 +134,12 @@ def simulate(sc: Scenario, *, record: bool = True, plant: Any = None,
         if interpreted:
             raise ValueError("solver='adaptive' does not take a Python plant; use rk4")
         return _finish(_simulate_adaptive(sc, packed), on_failure)
+    if sc.simulation.solver == "dopri5":  # compiled adaptive pair (engine/dopri.py)
+        if interpreted:
+            raise ValueError("solver='dopri5' does not take a Python plant; use rk4")
+        from dynsurf.engine.dopri import simulate_dopri
+
+        return _finish(simulate_dopri(sc, packed), on_failure)
     kernel = dispatch.kernel_for(packed.ip)
     engine = "compiled"
     if interpreted:

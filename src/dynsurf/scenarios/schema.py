@@ -39,10 +39,13 @@ class Simulation(_Strict):
 
     t_final: PosFloat = Field(description="horizon in s")
     dt: PosFloat = Field(1e-4, description="fixed step in s (RK4) / output step (adaptive)")
-    solver: Literal["rk4", "adaptive"] = "rk4"
+    solver: Literal["rk4", "adaptive", "dopri5"] = Field(
+        "rk4", description="rk4: fixed step dt; dopri5: compiled Dormand-Prince 5(4) with "
+        "error control (rtol, atol) on states and metrics, recorded every dt (continuous "
+        "timing); adaptive: scipy solve_ivp (method), the oracle")
     method: Literal["RK45", "DOP853", "Radau", "LSODA", "BDF"] = "DOP853"
-    rtol: PosFloat = 1e-9
-    atol: PosFloat = 1e-11
+    rtol: PosFloat = Field(1e-9, description="relative tolerance (solver adaptive, dopri5)")
+    atol: PosFloat = Field(1e-11, description="absolute tolerance (solver adaptive, dopri5)")
     timing: Literal["continuous", "sampled"] = "continuous"
     Ts: PosFloat | None = Field(None, description="sample period for timing = 'sampled'")
     record_every: Annotated[int, Field(ge=1)] = 1
