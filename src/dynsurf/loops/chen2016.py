@@ -231,25 +231,8 @@ def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     w[oc + C_EV_T] = t
     for j in range(nxp + nxc):
         w[oc + C_EV_X + j] = x[j]
-    return stage_signals(t, x, m, p, ip, sig, w, use_held, info)
-
-
-@njit_norc
-def stage_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
-                  sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
-    """Write the signals of the evaluation the work array holds (the last ``rhs`` at ``(t, x)``).
-
-    :func:`signals` evaluates and then calls this; the kernel calls it after the ``rhs`` of an
-    RK4 stage, for the metric integrands at the stages (no second evaluation).
-    """
-    n, nxp, q, nxc, o, oc = _layout(ip)
+    stage_signals(t, x, m, p, ip, sig, w, use_held, info)
     aux = view(w, n + 3, 4 * n + 4)
-    sig[0] = w[0]  # y = z_1
-    sig[1] = w[n]  # y_d
-    sig[2] = w[n + 1]  # yd_dot
-    sig[3] = aux[0]  # e
-    sig[4] = w[4 * n + 4 + q]  # u
-    sig[5] = w[4 * n + 5 + q]  # v
     wn = 0.0
     for k in range(q):
         wn += x[nxp + n + k] ** 2
@@ -271,3 +254,24 @@ def stage_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.
     for i in range(nxp):
         sig[o + i] = x[i]
     return int(info[0])
+
+
+@njit_norc
+def stage_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+                  sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
+    """Write ``y, y_d, ẏ_d, e, u, v`` (the metric signals among them) from the evaluation the
+    work array holds (the last ``rhs`` at ``(t, x)``).
+
+    :func:`signals` evaluates, calls this and writes the rest; the kernels call it after the
+    ``rhs`` of a stage, for the metric integrands at the stages (no second evaluation, and
+    only these six entries).
+    """
+    n = small_index(ip[I_N])
+    q = small_index(ip[I_Q])
+    sig[0] = w[0]  # y = z_1
+    sig[1] = w[n]  # y_d
+    sig[2] = w[n + 1]  # yd_dot
+    sig[3] = w[n + 3]  # e = aux[0]
+    sig[4] = w[4 * n + 4 + q]  # u
+    sig[5] = w[4 * n + 5 + q]  # v
+    return OK

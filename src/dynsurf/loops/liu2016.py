@@ -469,31 +469,29 @@ def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
                        runtime_flag(False), info)
         if st != OK:
             return st
-    return stage_signals(t, x, m, p, ip, sig, w, use_held, info)
+    stage_signals(t, x, m, p, ip, sig, w, use_held, info)
+    _signals_rest(x, m, ip, sig, w)
+    return OK
 
 
 @njit_norc
 def stage_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
                   sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
-    """Write the signals of the evaluation the work array holds (the last ``rhs`` at ``(t, x)``).
+    """Write the first signals of each subsystem (``y`` … ``u``, the metric signals among them)
+    from the evaluation the work array holds (the last ``rhs`` at ``(t, x)``).
 
-    :func:`signals` evaluates (or reuses :func:`step_end`'s evaluation) and then calls this;
-    the kernel calls it after the ``rhs`` of an RK4 stage, for the metric integrands at the
-    stages (no second evaluation).  The margin statistics come from the step memory ``m``
-    (last accepted step).
+    :func:`signals` evaluates (or reuses :func:`step_end`'s evaluation), calls this and
+    writes the rest; the kernels call it after the ``rhs`` of a stage, for the metric
+    integrands at the stages (no second evaluation, and only these cheap entries).
     """
     wu = ip[I_W_U]
     wv = ip[I_W_V]
     for j in range(ip[I_M]):
         sb = I_SUB + j * SUB_STRIDE
-        n = ip[sb + S_N]
         xo = ip[sb + S_XOFF]
-        co = ip[sb + S_COFF]
         pw = ip[sb + S_PPCW]
         yr = ip[sb + S_YREF]
-        ao = ip[sb + S_AUX]
         pq = ip[sb + S_PPC]
-        mo = j * MS
         o = ip[sb + S_SIG]
         rho = w[pw + PW_RHO]
         sig[o + 0] = x[xo]  # y
@@ -510,6 +508,21 @@ def stage_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.
         sig[o + 11] = w[pw + PW_H]
         sig[o + 12] = w[wv + j]
         sig[o + 13] = w[wu + j]
+    return OK
+
+
+@njit_norc
+def _signals_rest(x: np.ndarray, m: np.ndarray, ip: np.ndarray, sig: np.ndarray,
+                  w: np.ndarray) -> None:
+    """The signals after :func:`stage_signals`' (controller internals, margins, networks)."""
+    for j in range(ip[I_M]):
+        sb = I_SUB + j * SUB_STRIDE
+        n = ip[sb + S_N]
+        xo = ip[sb + S_XOFF]
+        co = ip[sb + S_COFF]
+        ao = ip[sb + S_AUX]
+        mo = j * MS
+        o = ip[sb + S_SIG]
         sig[o + 14] = x[co + 3 * n - 1]  # ρ̂
         sig[o + 15] = m[mo + M_GUARD]
         sig[o + 16] = w[ao + AUX_TERM]
@@ -546,4 +559,4 @@ def stage_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.
                 o += 1
         for i in range(n):
             sig[o + i] = x[xo + i]
-    return OK
+
