@@ -198,3 +198,55 @@ def test_python_plant_rejects_bad_callables():
         PythonPlant(3, order=2, x0=[0.0, 0.0])
     with pytest.raises(ValueError, match="derivatives"):
         PythonPlant(lambda t, x, v, p: np.zeros(3), order=2, x0=[0.0, 0.0])
+
+
+# ----------------------------------------------------------------------------- dopri5
+def _dopri(sc, rtol, **kw):
+    return sc.with_(**{"simulation.solver": "dopri5", "simulation.rtol": rtol,
+                       "simulation.atol": rtol * 1e-2, **kw})
+
+
+def test_dopri5_error_falls_with_the_tolerance_on_an_exactly_solvable_loop():
+    exact, names = _exact_states(_linear_loop(0.01), 2.0)
+    ref = ds.simulate(_linear_loop(1e-3)).metrics()  # RK4 + online rule: converged to ~1e-13
+    cols = [names.index(n) for n in ("x1", "x2", "int_e", "beta2")]
+    errs, merrs, steps = [], [], []
+    for rtol in (1e-4, 1e-6, 1e-8):
+        res = ds.simulate(_dopri(_linear_loop(0.01), rtol))
+        assert res.ok and res.settings["engine"] == "compiled dopri5"
+        got = np.array([res[n][-1] for n in ("x1", "x2", "int_e", "beta2")])
+        errs.append(np.max(np.abs(got - exact[cols])))
+        m = res.metrics()
+        merrs.append(max(abs(m[k] - ref[k]) for k in ("IAE", "ISE", "ITAE")))
+        steps.append(res.settings["steps_accepted"])
+    # each 100× tighter tolerance cuts the state error ≥ 20× (measured ~65×); the metrics'
+    # error falls too, less regularly (the kinks of |e| shape the steps): ≥ 300× over 10⁴
+    assert errs[0] > 20 * errs[1] > 400 * errs[2], errs
+    assert merrs[0] > merrs[1] > merrs[2] and merrs[0] > 300 * merrs[2], merrs
+    assert errs[2] < 1e-8 and merrs[2] < 1e-7
+    assert steps[0] < steps[1] < steps[2]
+    # the recorded grid is the fixed one (dense output), not the solver's steps
+    assert res.t.size == _linear_loop(0.01).simulation.n_steps + 1
+
+
+def test_dopri5_agrees_with_the_scipy_oracle_and_with_fine_rk4():
+    kw = {"simulation.t_final": 1.0, "simulation.dt": 1e-3}
+    dp = ds.simulate(_dopri(_smd(**kw), 1e-10))
+    oracle = ds.simulate(_smd(**kw, **{"simulation.solver": "adaptive", "simulation.rtol": 1e-12,
+                                       "simulation.atol": 1e-14}))
+    fine = ds.simulate(_smd(**{**kw, "simulation.dt": 1e-4, "simulation.record_every": 10}))
+    assert dp.t.shape == oracle.t.shape == fine.t.shape
+    for name in ("y", "e", "v", "s2", "W_norm"):
+        assert np.max(np.abs(dp[name] - oracle[name])) < 1e-7 * max(1.0, np.max(np.abs(
+            oracle[name]))), name
+    mf, md = fine.metrics(), dp.metrics()
+    for key in ("IAE", "ISE", "ITAE", "IAV", "ISDE", "ISDV"):
+        assert md[key] == pytest.approx(mf[key], rel=1e-7), key
+    assert md["max_abs_v"] == mf["max_abs_v"] == 14.0  # saturated, at accepted steps
+
+
+def test_dopri5_refuses_sampled_timing_and_python_plants():
+    sc = _smd(**{"simulation.t_final": 0.1, "simulation.dt": 1e-3,
+                 "simulation.timing": "sampled", "simulation.Ts": 1e-3})
+    with pytest.raises(ValueError, match="dopri5.*continuous"):
+        ds.simulate(_dopri(sc, 1e-6))

@@ -56,8 +56,8 @@ D1, D3, D4, D5, D6, D7 = (-12715105075.0 / 11282082432.0, 87487479700.0 / 327004
                           -10690763975.0 / 1880347072.0, 701980252875.0 / 199316789632.0,
                           -1453857185.0 / 822651844.0, 69997945.0 / 29380423.0)
 
-#: ``stats`` entries: accepted steps, rejected steps, evaluations of ``rhs``
-ST_ACCEPTED, ST_REJECTED, ST_NFEV = 0, 1, 2
+#: ``stats`` entries: accepted steps, rejected steps, evaluations of ``rhs``, time reached
+ST_ACCEPTED, ST_REJECTED, ST_NFEV, ST_T = 0, 1, 2, 3
 
 # bound per family by make_dopri()
 fam_init = fam_rhs = fam_step_end = fam_signals = fam_stage_signals = _stage = None
@@ -126,8 +126,9 @@ def _run_dopri_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray
     acc = borrowed(acc)
     info = borrowed(info)
     sig_rec = borrowed(sig_rec)
-    for j in range(3):
+    for j in range(4):
         stats[j] = 0.0
+    stats[ST_T] = t0
     info[0] = OK
     info[1] = math.nan
     st = fam_init(t0, x, m, p, ip, w, info)
@@ -291,6 +292,7 @@ def _run_dopri_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray
     stats[ST_ACCEPTED] = n_acc
     stats[ST_REJECTED] = n_rej
     stats[ST_NFEV] = nfev
+    stats[ST_T] = t
     for j in range(nx):
         x_end[j] = x[j]
     return n_r if record else 1
@@ -335,7 +337,7 @@ def simulate_dopri(sc: Any, packed: Any) -> Any:
     midx = packed.metric_idx
     acc = np.zeros((midx.size, ACC_SIZE))
     info = np.zeros(4)
-    stats = np.zeros(3)
+    stats = np.zeros(4)
     x_end = np.zeros_like(packed.x0)
     t_window = math.inf if s.t_window is None else s.t_window
     t_final = s.n_steps * s.dt
@@ -345,7 +347,9 @@ def simulate_dopri(sc: Any, packed: Any) -> Any:
                   s.dt, 100_000_000, x_end, info, stats)
     wall = time.perf_counter() - t_start
     settings = _settings(sc, packed, wall, "compiled dopri5")
-    settings.update(rtol=s.rtol, atol=s.atol, steps_done=int(stats[ST_ACCEPTED]),
+    # steps_done counts dt's reached (Result.duration = steps_done·dt, as for rk4)
+    settings.update(rtol=s.rtol, atol=s.atol, steps_done=int(round(stats[ST_T] / s.dt)),
+                    steps_accepted=int(stats[ST_ACCEPTED]),
                     steps_rejected=int(stats[ST_REJECTED]), nfev=int(stats[ST_NFEV]))
     rows = max(int(rows), 1)
     return Result(t=np.arange(rows) * dt_rec, data=sig_rec[:rows],

@@ -192,7 +192,8 @@ class Result:
     def metrics(self, error: str = "e", control: str = "v") -> dict[str, float]:
         """IAE, ISDE, IAV, ISDV (spec §1.5) and ISE, ITAE, max|e|, RMS e, max|v|.
 
-        Computed by the same trapezoid accumulator the engine runs online
+        From the accumulators the engine fills online (RK4 stage values, or the adaptive
+        pair's integrands), else the trapezoid over the stored samples
         (:mod:`dynsurf.metrics`), over the part of the run that was computed.
         """
         dur = self.duration
