@@ -470,15 +470,15 @@ def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
         if st != OK:
             return st
     stage_signals(t, x, m, p, ip, sig, w, use_held, info)
-    _signals_rest(x, m, ip, sig, w)
+    _signals_rest(x, m, p, ip, sig, w)
     return OK
 
 
 @njit_norc
 def stage_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
                   sig: np.ndarray, w: np.ndarray, use_held: bool, info: np.ndarray) -> int:
-    """Write the first signals of each subsystem (``y`` … ``u``, the metric signals among them)
-    from the evaluation the work array holds (the last ``rhs`` at ``(t, x)``).
+    """Write ``y, y_d, ẏ_d, e, v, u`` of each subsystem (the metric signals among them) from
+    the evaluation the work array holds (the last ``rhs`` at ``(t, x)``).
 
     :func:`signals` evaluates (or reuses :func:`step_end`'s evaluation), calls this and
     writes the rest; the kernels call it after the ``rhs`` of a stage, for the metric
@@ -488,33 +488,21 @@ def stage_signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.
     wv = ip[I_W_V]
     for j in range(ip[I_M]):
         sb = I_SUB + j * SUB_STRIDE
-        xo = ip[sb + S_XOFF]
-        pw = ip[sb + S_PPCW]
         yr = ip[sb + S_YREF]
-        pq = ip[sb + S_PPC]
         o = ip[sb + S_SIG]
-        rho = w[pw + PW_RHO]
-        sig[o + 0] = x[xo]  # y
+        sig[o + 0] = x[ip[sb + S_XOFF]]  # y
         sig[o + 1] = w[yr]  # y_d
         sig[o + 2] = w[yr + 1]  # ẏ_d
-        sig[o + 3] = w[pw + PW_E]
-        sig[o + 4] = rho
-        sig[o + 5] = rho * p[pq + 4]  # lower bound ς M
-        sig[o + 6] = rho * p[pq + 5]  # upper bound ς M̄
-        sig[o + 7] = w[pw + PW_MARGIN]
-        sig[o + 8] = w[pw + PW_MARGIN] / rho
-        sig[o + 9] = w[pw + PW_Z1]
-        sig[o + 10] = w[pw + PW_R]
-        sig[o + 11] = w[pw + PW_H]
+        sig[o + 3] = w[ip[sb + S_PPCW] + PW_E]
         sig[o + 12] = w[wv + j]
         sig[o + 13] = w[wu + j]
     return OK
 
 
 @njit_norc
-def _signals_rest(x: np.ndarray, m: np.ndarray, ip: np.ndarray, sig: np.ndarray,
-                  w: np.ndarray) -> None:
-    """The signals after :func:`stage_signals`' (controller internals, margins, networks)."""
+def _signals_rest(x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+                  sig: np.ndarray, w: np.ndarray) -> None:
+    """The signals :func:`stage_signals` leaves (bounds, controller internals, networks)."""
     for j in range(ip[I_M]):
         sb = I_SUB + j * SUB_STRIDE
         n = ip[sb + S_N]
@@ -523,6 +511,17 @@ def _signals_rest(x: np.ndarray, m: np.ndarray, ip: np.ndarray, sig: np.ndarray,
         ao = ip[sb + S_AUX]
         mo = j * MS
         o = ip[sb + S_SIG]
+        pw = ip[sb + S_PPCW]
+        pq = ip[sb + S_PPC]
+        rho = w[pw + PW_RHO]
+        sig[o + 4] = rho
+        sig[o + 5] = rho * p[pq + 4]  # lower bound ς M
+        sig[o + 6] = rho * p[pq + 5]  # upper bound ς M̄
+        sig[o + 7] = w[pw + PW_MARGIN]
+        sig[o + 8] = w[pw + PW_MARGIN] / rho
+        sig[o + 9] = w[pw + PW_Z1]
+        sig[o + 10] = w[pw + PW_R]
+        sig[o + 11] = w[pw + PW_H]
         sig[o + 14] = x[co + 3 * n - 1]  # ρ̂
         sig[o + 15] = m[mo + M_GUARD]
         sig[o + 16] = w[ao + AUX_TERM]
