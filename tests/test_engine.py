@@ -250,3 +250,20 @@ def test_dopri5_refuses_sampled_timing_and_python_plants():
                  "simulation.timing": "sampled", "simulation.Ts": 1e-3})
     with pytest.raises(ValueError, match="dopri5.*continuous"):
         ds.simulate(_dopri(sc, 1e-6))
+
+
+@pytest.mark.slow  # compiles the P2 family's adaptive loop (about a minute of CPU)
+def test_dopri5_on_p2_memory_and_ppc_agrees_with_fine_rk4():
+    # P2: hysteresis memory committed at accepted steps, PPC checked there
+    sc = ds.scenario("liu2016/mimo3").with_(**{"controller.variant": "corrected",
+                                              "simulation.t_final": 3.0,
+                                              "simulation.dt": 1e-3})
+    fine = ds.simulate(sc.with_(**{"simulation.dt": 2e-4, "simulation.record_every":
+                                   5 * sc.simulation.record_every}))
+    dp = ds.simulate(_dopri(sc, 1e-9))
+    assert dp.ok and fine.ok and dp.t.shape == fine.t.shape
+    for name in ("e1", "e2", "e3", "v1", "u2"):
+        scale = max(1.0, np.max(np.abs(fine[name])))
+        assert np.max(np.abs(dp[name] - fine[name])) < 1e-5 * scale, name
+    for name in ("e1", "v2"):
+        assert dp.acc[name][1:4] == pytest.approx(fine.acc[name][1:4], rel=1e-5), name
