@@ -11,6 +11,7 @@ from scipy.linalg import expm
 
 import dynsurf as ds
 from conftest import canonical_linear_plant, p1_dict
+from dynsurf import metrics as M
 from dynsurf.core.layout import DIVERGED, IP_NW
 from dynsurf.engine import dispatch
 from dynsurf.engine.python_plant import PythonPlant
@@ -61,6 +62,24 @@ def test_rk4_is_fourth_order_on_an_exactly_solvable_loop():
         errs.append(np.max(np.abs(got - want)))
     orders = [math.log2(errs[i] / errs[i + 1]) for i in range(2)]
     assert all(3.7 < o < 4.3 for o in orders), (errs, orders)
+
+
+def test_online_metrics_are_fourth_order_like_the_states():
+    # the metric integrands are integrated with the RK4 weights at the stages (|e| split at
+    # its sign changes), so IAE, ISE and ITAE converge with the order of the states; the
+    # trapezoid over the same recorded samples is far less accurate (metrics.py)
+    ref = ds.simulate(_linear_loop(5e-4)).metrics()
+    online, trap = [], []
+    for dt in (0.04, 0.02, 0.01):
+        res = ds.simulate(_linear_loop(dt))
+        assert np.min(res["e"]) < 0.0 < np.max(res["e"])  # e changes sign: |e| has kinks
+        m = res.metrics()
+        online.append([abs(m[k] - ref[k]) for k in ("IAE", "ISE", "ITAE")])
+        trap.append(abs(M.iae(res.t, res["e"]) - ref["IAE"]))
+    online = np.array(online)
+    orders = np.log2(online[:-1] / online[1:])
+    assert np.all(orders > 3.5), (online, orders)
+    assert trap[2] > 100 * online[2, 0], (trap, online[:, 0])
 
 
 def _smd(**kw):
@@ -179,3 +198,72 @@ def test_python_plant_rejects_bad_callables():
         PythonPlant(3, order=2, x0=[0.0, 0.0])
     with pytest.raises(ValueError, match="derivatives"):
         PythonPlant(lambda t, x, v, p: np.zeros(3), order=2, x0=[0.0, 0.0])
+
+
+# ----------------------------------------------------------------------------- dopri5
+def _dopri(sc, rtol, **kw):
+    return sc.with_(**{"simulation.solver": "dopri5", "simulation.rtol": rtol,
+                       "simulation.atol": rtol * 1e-2, **kw})
+
+
+def test_dopri5_error_falls_with_the_tolerance_on_an_exactly_solvable_loop():
+    exact, names = _exact_states(_linear_loop(0.01), 2.0)
+    ref = ds.simulate(_linear_loop(1e-3)).metrics()  # RK4 + online rule: converged to ~1e-13
+    cols = [names.index(n) for n in ("x1", "x2", "int_e", "beta2")]
+    errs, merrs, steps = [], [], []
+    for rtol in (1e-4, 1e-6, 1e-8):
+        res = ds.simulate(_dopri(_linear_loop(0.01), rtol))
+        assert res.ok and res.settings["engine"] == "compiled dopri5"
+        got = np.array([res[n][-1] for n in ("x1", "x2", "int_e", "beta2")])
+        errs.append(np.max(np.abs(got - exact[cols])))
+        m = res.metrics()
+        merrs.append(max(abs(m[k] - ref[k]) for k in ("IAE", "ISE", "ITAE")))
+        steps.append(res.settings["steps_accepted"])
+    # each 100× tighter tolerance cuts the state error ≥ 20× (measured ~65×); the metrics'
+    # error falls too, less regularly (the kinks of |e| shape the steps): ≥ 300× over 10⁴
+    assert errs[0] > 20 * errs[1] > 400 * errs[2], errs
+    assert merrs[0] > merrs[1] > merrs[2] and merrs[0] > 300 * merrs[2], merrs
+    assert errs[2] < 1e-8 and merrs[2] < 1e-7
+    assert steps[0] < steps[1] < steps[2]
+    # the recorded grid is the fixed one (dense output), not the solver's steps
+    assert res.t.size == _linear_loop(0.01).simulation.n_steps + 1
+
+
+def test_dopri5_agrees_with_the_scipy_oracle_and_with_fine_rk4():
+    kw = {"simulation.t_final": 1.0, "simulation.dt": 1e-3}
+    dp = ds.simulate(_dopri(_smd(**kw), 1e-10))
+    oracle = ds.simulate(_smd(**kw, **{"simulation.solver": "adaptive", "simulation.rtol": 1e-12,
+                                       "simulation.atol": 1e-14}))
+    fine = ds.simulate(_smd(**{**kw, "simulation.dt": 1e-4, "simulation.record_every": 10}))
+    assert dp.t.shape == oracle.t.shape == fine.t.shape
+    for name in ("y", "e", "v", "s2", "W_norm"):
+        assert np.max(np.abs(dp[name] - oracle[name])) < 1e-7 * max(1.0, np.max(np.abs(
+            oracle[name]))), name
+    mf, md = fine.metrics(), dp.metrics()
+    for key in ("IAE", "ISE", "ITAE", "IAV", "ISDE", "ISDV"):
+        assert md[key] == pytest.approx(mf[key], rel=1e-7), key
+    assert md["max_abs_v"] == mf["max_abs_v"] == 14.0  # saturated, at accepted steps
+
+
+def test_dopri5_refuses_sampled_timing_and_python_plants():
+    sc = _smd(**{"simulation.t_final": 0.1, "simulation.dt": 1e-3,
+                 "simulation.timing": "sampled", "simulation.Ts": 1e-3})
+    with pytest.raises(ValueError, match="dopri5.*continuous"):
+        ds.simulate(_dopri(sc, 1e-6))
+
+
+@pytest.mark.slow  # compiles the P2 family's adaptive loop (about a minute of CPU)
+def test_dopri5_on_p2_memory_and_ppc_agrees_with_fine_rk4():
+    # P2: hysteresis memory committed at accepted steps, PPC checked there
+    sc = ds.scenario("liu2016/mimo3").with_(**{"controller.variant": "corrected",
+                                              "simulation.t_final": 3.0,
+                                              "simulation.dt": 1e-3})
+    fine = ds.simulate(sc.with_(**{"simulation.dt": 2e-4, "simulation.record_every":
+                                   5 * sc.simulation.record_every}))
+    dp = ds.simulate(_dopri(sc, 1e-9))
+    assert dp.ok and fine.ok and dp.t.shape == fine.t.shape
+    for name in ("e1", "e2", "e3", "v1", "u2"):
+        scale = max(1.0, np.max(np.abs(fine[name])))
+        assert np.max(np.abs(dp[name] - fine[name])) < 1e-5 * scale, name
+    for name in ("e1", "v2"):
+        assert dp.acc[name][1:4] == pytest.approx(fine.acc[name][1:4], rel=1e-5), name

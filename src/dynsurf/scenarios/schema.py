@@ -47,15 +47,20 @@ class Simulation(_Strict):
     t_final: PosFloat = Field(**_d(
         "simulated horizon T_f; the metrics integrate over [0, T_f]", "s", "P1 §1.5 (T_f)"))
     dt: PosFloat = Field(1e-4, **_d(
-        "fixed RK4 step (solver = 'rk4') or output step (solver = 'adaptive'); t_final must be "
-        "a whole number of steps", "s"))
-    solver: Literal["rk4", "adaptive"] = Field("rk4", **_d(
+        "fixed RK4 step (solver = 'rk4') or output step (solver = 'dopri5' or 'adaptive'); "
+        "t_final must be a whole number of steps", "s"))
+    solver: Literal["rk4", "adaptive", "dopri5"] = Field("rk4", **_d(
         "'rk4': classic fixed-step Runge–Kutta 4 with step dt (what the studies use); "
-        "'adaptive': scipy's solve_ivp with `method`, `rtol`, `atol`, output every dt"))
+        "'dopri5': compiled Dormand–Prince 5(4) with error control (rtol, atol) on the states "
+        "and the metric integrands, recorded every dt (continuous timing only); "
+        "'adaptive': scipy's solve_ivp with `method`, `rtol`, `atol`, output every dt (the "
+        "oracle)"))
     method: Literal["RK45", "DOP853", "Radau", "LSODA", "BDF"] = Field("DOP853", **_d(
         "solve_ivp method when solver = 'adaptive'"))
-    rtol: PosFloat = Field(1e-9, **_d("relative tolerance of the adaptive solver", "—"))
-    atol: PosFloat = Field(1e-11, **_d("absolute tolerance of the adaptive solver", "[x]"))
+    rtol: PosFloat = Field(1e-9, **_d(
+        "relative tolerance of the adaptive solvers (dopri5, adaptive)", "—"))
+    atol: PosFloat = Field(1e-11, **_d(
+        "absolute tolerance of the adaptive solvers (dopri5, adaptive)", "[x]"))
     timing: Literal["continuous", "sampled"] = Field("continuous", **_d(
         "'continuous': the control law is evaluated at every RK4 stage (the papers' continuous-"
         "time controllers); 'sampled': the control is computed every Ts and held in between "
