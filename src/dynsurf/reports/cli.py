@@ -70,7 +70,8 @@ def run_report_command(args: argparse.Namespace, stdout: TextIO | None = None) -
     except OutputError as err:
         print(f"dynsurf: error: {' '.join(str(err).split())}", file=sys.stderr)
         return EXIT_OUTPUT
-    print(f"wrote {files[0]}, {files[1]}", file=out)
+    for f in files:
+        print(f"wrote {f}", file=out)
     return EXIT_OK
 
 
@@ -92,4 +93,5 @@ def report_after_reproduce(args: argparse.Namespace, stdout: TextIO, stderr: Tex
         print(f"dynsurf: report not written: {type(err).__name__}: "
               f"{' '.join(str(err).split())}", file=stderr)
         return
-    print(f"wrote {files[0]}, {files[1]}", file=stdout)
+    for f in files:  # one path a line: the output stays narrow in logs
+        print(f"wrote {f}", file=stdout)
