@@ -43,7 +43,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -63,10 +63,10 @@ from dynsurf.loops import chen2016 as chen
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results.json"
 
-#: B1's step: the largest of the scanned steps at which IAE is within 1e-6 (relative) of the
-#: converged reference, with margin (see ``b1_accuracy``; the error is not monotone in dt).
+#: B1's step is chosen by :func:`loosest_ok` from this scan (every step divides 5 s; the
+#: error is not monotone in dt).  B1_DT is only the fallback and the B2 default.
 B1_DT = 1e-3
-B1_DT_SCAN = (2e-3, 1.25e-3, 1e-3, 5e-4)
+B1_DT_SCAN = (5e-3, 4e-3, 2.5e-3, 2e-3, 1.25e-3, 1e-3, 5e-4, 2.5e-4)
 REF_DT = 1e-5
 RTOL_SCAN = (1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
 ATOL_FACTOR = 1e-2  # atol = rtol * ATOL_FACTOR (states are of order 0.01 ... 10)
@@ -75,16 +75,42 @@ TARGET_REL = 1e-6
 
 # ----------------------------------------------------------------------------- helpers
 def timed(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> dict[str, Any]:
-    """Median and minimum wall time of ``fn()`` over ``repeats`` calls (after ``warmup``)."""
+    """Thread-CPU median and wall minimum (and median) of ``fn()`` over ``repeats`` calls.
+
+    On a shared machine the thread-CPU time of the calling thread is what to compare (it
+    does not count the time other jobs hold the core); the wall minimum is the best case.
+    """
     for _ in range(warmup):
         fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(repeats):
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
-    return {"median_s": statistics.median(ts), "min_s": min(ts), "repeats": repeats,
-            "all_s": ts}
+        cs.append(time.thread_time() - c0)
+    return {"cpu_median_s": statistics.median(cs), "min_s": min(ts),
+            "median_s": statistics.median(ts), "repeats": repeats, "all_s": ts,
+            "all_cpu_s": cs}
+
+
+def loosest_ok(settings: Sequence[float], errors: Sequence[float], target: float,
+               finer_is_smaller: bool = True) -> float | None:
+    """The loosest setting from which every finer one meets ``target`` (the same rule for all).
+
+    ``settings`` are steps or tolerances (any order); a smaller value is finer.  Returns the
+    largest setting ``s`` such that the error of ``s`` and of every scanned setting finer
+    than ``s`` is ``<= target`` (``None`` if even the finest misses).  Picking the first
+    setting that happens to meet the target would reward a lucky cancellation (the error is
+    not monotone in dt, see docs/performance.md).
+    """
+    pairs = sorted(zip(settings, errors, strict=True), reverse=not finer_is_smaller)
+    best = None
+    for s, err in pairs:  # finest first
+        if not err <= target:
+            break
+        best = s
+    return best
 
 
 def machine() -> dict[str, Any]:
@@ -281,31 +307,34 @@ def control_run(loop: Loop, sys_: Any, rtol: float, t_eval: np.ndarray) -> float
 
 # ----------------------------------------------------------------------------- B1
 def b1_accuracy() -> dict[str, Any]:
-    """The converged reference and the dt scan (dynsurf RK4)."""
+    """The converged reference, the dt scan (dynsurf RK4) and the step chosen by the rule."""
     ref = ds.simulate(b1_scenario(REF_DT)).metrics()["IAE"]
     ref2 = ds.simulate(b1_scenario(REF_DT / 2)).metrics()["IAE"]
     scan = {}
     for dt in B1_DT_SCAN:
-        m = ds.simulate(b1_scenario(dt)).metrics()
+        m = ds.simulate(b1_scenario(dt), on_failure="ignore").metrics()
         scan[f"{dt:g}"] = {"IAE": m["IAE"], "rel_err": rel(m["IAE"], ref)}
+    dt = loosest_ok(B1_DT_SCAN, [scan[f"{d:g}"]["rel_err"] for d in B1_DT_SCAN], TARGET_REL)
     adaptive = ds.simulate(b1_scenario(REF_DT).with_(**{
         "simulation.solver": "adaptive", "simulation.method": "DOP853",
         "simulation.rtol": 1e-12, "simulation.atol": 1e-14}), on_failure="ignore")
+    dt = dt if dt is not None else min(B1_DT_SCAN)
     return {"reference": {"method": f"dynsurf RK4 dt={REF_DT:g}", "IAE": ref,
                           "rel_change_at_half_dt": rel(ref2, ref),
                           "DOP853_rtol1e-12_IAE": adaptive.metrics()["IAE"],
                           "DOP853_rel_diff": rel(adaptive.metrics()["IAE"], ref)},
-            "dt_scan": scan, "dt": B1_DT, "rel_err": scan[f"{B1_DT:g}"]["rel_err"]}
+            "dt_scan": scan, "dt": dt, "rel_err": scan[f"{dt:g}"]["rel_err"],
+            "rule": f"loosest dt from which every finer scanned dt has rel err <= {TARGET_REL:g}"}
 
 
 def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
     acc = b1_accuracy()
     ref = acc["reference"]["IAE"]
-    sc = b1_scenario()
+    dt = acc["dt"]
+    sc = b1_scenario(dt)
     out: dict[str, Any] = {"accuracy": acc, "lines": {}}
     # dynsurf
-    res = ds.simulate(sc, record=False)
-    kern = []
+    kern: list[float] = []
 
     def one() -> None:
         kern.append(ds.simulate(sc, record=False).settings["wall_time_s"])
@@ -316,25 +345,25 @@ def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
     out["lines"]["dynsurf"] = {**line, "kernel_median_s": kern_med, "IAE": iae,
                                "rel_err": rel(iae, ref), "steps": sc.simulation.n_steps,
                                "ns_per_step_kernel": kern_med / sc.simulation.n_steps * 1e9,
-                               "what": f"ds.simulate(record=False), RK4 dt={B1_DT:g}"}
+                               "what": f"ds.simulate(record=False), RK4 dt={dt:g}"}
     out["lines"]["dynsurf (record=True)"] = {
         **timed(lambda: ds.simulate(sc), repeats, warmup=1), "IAE": iae,
-        "rel_err": rel(iae, ref), "what": "ds.simulate(record=True): all 18 signals kept"}
-    del res
-    # scipy tolerance for the same accuracy (compiled right-hand side: fast to scan)
-    t_eval = np.arange(sc.simulation.n_steps + 1) * B1_DT
-    loop = Loop(sc)
+        "rel_err": rel(iae, ref), "what": "ds.simulate(record=True): all signals kept"}
+    # scipy: output every 1e-3 s (the accuracy is that of the quadrature on that grid too)
+    t_eval = np.arange(int(round(5.0 / 1e-3)) + 1) * 1e-3
+    loop = Loop(b1_scenario(1e-3))
     tol_scan = {}
-    chosen = None
     for rtol in RTOL_SCAN:
         iae_s, nfev = scipy_run(loop, loop.rhs_compiled, rtol, t_eval)
         tol_scan[f"{rtol:g}"] = {"IAE": iae_s, "rel_err": rel(iae_s, ref), "nfev": nfev}
-        if chosen is None and rel(iae_s, ref) <= TARGET_REL:
-            chosen = rtol
+    chosen = loosest_ok(RTOL_SCAN, [tol_scan[f"{r:g}"]["rel_err"] for r in RTOL_SCAN],
+                        TARGET_REL)
     if chosen is None:
         chosen = RTOL_SCAN[-1]
     out["scipy_tolerance"] = {"scan": tol_scan, "rtol": chosen, "atol": chosen * ATOL_FACTOR,
-                              "t_eval": f"every {B1_DT:g} s (IAE by the same trapezoid rule)"}
+                              "rule": "loosest rtol from which every tighter scanned rtol "
+                                      f"has rel err <= {TARGET_REL:g}",
+                              "t_eval": "every 0.001 s (IAE by the same trapezoid rule)"}
     iae_c, nfev_c = scipy_run(loop, loop.rhs_compiled, chosen, t_eval)
     out["lines"]["scipy RK45, RHS = dynsurf compiled rhs"] = {
         **timed(lambda: scipy_run(loop, loop.rhs_compiled, chosen, t_eval), slow_repeats),
@@ -352,15 +381,20 @@ def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
         except ImportError:
             out["lines"]["python-control"] = {"skipped": "pip install control"}
         else:
-            # python-control's own tolerance for the same accuracy, from scipy's downwards
-            ctol_scan = {}
-            ctol = chosen
-            for rtol in [r for r in RTOL_SCAN if r <= chosen]:
-                ctol = rtol
+            # python-control's own tolerance, by the same rule over the same scan (tighter
+            # ones are slow: stop the scan two settings after the first one that meets it)
+            ctol_scan: dict[str, Any] = {}
+            met = 0
+            for rtol in RTOL_SCAN:
                 iae_k = control_run(loop, sys_, rtol, t_eval)
                 ctol_scan[f"{rtol:g}"] = {"IAE": iae_k, "rel_err": rel(iae_k, ref)}
-                if rel(iae_k, ref) <= TARGET_REL:
+                met = met + 1 if rel(iae_k, ref) <= TARGET_REL else 0
+                if met == 3:
                     break
+            done = [float(k) for k in ctol_scan]
+            ctol = loosest_ok(done, [ctol_scan[f"{r:g}"]["rel_err"] for r in done],
+                              TARGET_REL) or done[-1]
+            iae_k = ctol_scan[f"{ctol:g}"]["IAE"]
             calls["n"] = 0
             line = timed(lambda: control_run(loop, sys_, ctol, t_eval), slow_repeats,
                          warmup=0)
@@ -369,42 +403,75 @@ def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
                 "tolerance_scan": ctol_scan,
                 "law_calls_per_run": calls["n"] // max(1, slow_repeats),
                 "what": f"nlsys + interconnect + input_output_response, RK45 rtol={ctol:g}"}
-    base = out["lines"]["dynsurf"]["median_s"]
+    base = out["lines"]["dynsurf"]
     for v in out["lines"].values():
-        if "median_s" in v:
-            v["x_slower_than_dynsurf"] = v["median_s"] / base
+        if "cpu_median_s" in v:
+            v["x_slower_than_dynsurf_cpu"] = v["cpu_median_s"] / base["cpu_median_s"]
+            v["x_slower_than_dynsurf_wall_min"] = v["min_s"] / base["min_s"]
     return out
 
 
 # ----------------------------------------------------------------------------- B2
-def b2(n: int, repeats: int, workers: int | None) -> dict[str, Any]:
-    base = b1_scenario()
-    draws = {p: ("rel_uniform", -0.3, 0.3)
-             for p in ("plant.params.m", "plant.params.c", "plant.params.k")}
-    ds.monte_carlo(base, draws, n=4, seed=0, workers=workers)  # compile/load outside timing
-    walls, kernels, cpus = [], [], []
-    last = None
-    for r in range(repeats):
-        t0 = time.perf_counter()
-        c0 = time.process_time()
-        last = ds.monte_carlo(base, draws, n=n, seed=r, workers=workers)
-        walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-        kernels.append(last.kernel_time_s)
-    assert last is not None
-    codes = [s.name for s in last.status]
-    med = statistics.median(walls)
-    return {"runs": n, "median_s": med, "min_s": min(walls),
-            "repeats": repeats, "all_s": walls,
-            # sum over runs of each kernel call's wall time (threads overlap: exceeds wall)
-            "kernel_sum_median_s": statistics.median(kernels),
-            "kernel_per_run_ms": statistics.median(kernels) / n * 1e3,
-            "cpu_median_s": statistics.median(cpus),
-            "per_run_ms": med / n * 1e3, "workers": last.workers,
+B2_DRAWS = {p: ("rel_uniform", -0.3, 0.3)
+            for p in ("plant.params.m", "plant.params.c", "plant.params.k")}
+
+
+def _b2_once(base: ds.Scenario, n: int, seed: int, workers: int,
+             general: bool = False) -> dict[str, Any]:
+    """One B2 batch: wall, process CPU, the calling thread's CPU, load before and after."""
+    from dynsurf.engine import batch
+
+    ovs = batch.draw_overrides(base, B2_DRAWS, n, seed)  # drawing is not the batch's work
+    saved = batch._SLOT_PATH
+    if general:  # every run validated and packed (the path before slot writes)
+        batch._SLOT_PATH = batch.re.compile(r"(?!)")
+    load0 = os.getloadavg()[0]
+    try:
+        t0, c0, m0 = time.perf_counter(), time.process_time(), time.thread_time()
+        br = ds.simulate_batch(base, ovs, workers=workers)
+        wall = time.perf_counter() - t0
+        cpu, main_cpu = time.process_time() - c0, time.thread_time() - m0
+    finally:
+        batch._SLOT_PATH = saved
+    codes = [st.name for st in br.status]
+    return {"wall_s": wall, "cpu_s": cpu, "main_thread_cpu_s": main_cpu,
+            "cpu_per_run_ms": cpu / n * 1e3, "kernel_sum_s": br.kernel_time_s,
+            "slot_runs": br.slot_runs, "load1_before_after": [load0, os.getloadavg()[0]],
             "status_counts": {c: codes.count(c) for c in sorted(set(codes))},
-            "IAE_range": [float(np.nanmin(last.metric("IAE"))),
-                          float(np.nanmax(last.metric("IAE")))],
-            "what": "ds.monte_carlo, m, c, k ~ nominal·(1 + U(−0.3, 0.3)), record=False"}
+            "IAE_range": [float(np.nanmin(br.metric("IAE"))),
+                          float(np.nanmax(br.metric("IAE")))]}
+
+
+def b2(n: int, repeats: int, workers: int | None, dt: float = B1_DT) -> dict[str, Any]:
+    """B2 with 2 workers and with 1, taken alternately, plus the general path once each.
+
+    The 2-thread speedup is the ratio of wall minima of the two settings taken back to back;
+    on a machine shared with other jobs it measures the cores this process got, so the load
+    and the CPU time per run are stored with it.
+    """
+    base = b1_scenario(dt)
+    nw = workers or 2
+    ds.monte_carlo(base, B2_DRAWS, n=8, seed=0, workers=nw)  # compile/load outside timing
+    runs: dict[str, list[dict[str, Any]]] = {f"{nw} workers": [], "1 worker": []}
+    for r in range(repeats):
+        runs[f"{nw} workers"].append(_b2_once(base, n, r, nw))
+        runs["1 worker"].append(_b2_once(base, n, r, 1))
+    runs[f"{nw} workers, general path"] = [_b2_once(base, n, 0, nw, general=True)]
+    out: dict[str, Any] = {"runs": n, "dt": dt, "workers": nw,
+                           "what": "ds.simulate_batch, m, c, k ~ nominal·(1 + U(−0.3, 0.3)), "
+                                   "record=False (overrides drawn beforehand)"}
+    for name, rs in runs.items():
+        walls = [x["wall_s"] for x in rs]
+        out[name] = {"wall_min_s": min(walls), "wall_median_s": statistics.median(walls),
+                     "cpu_median_s": statistics.median(x["cpu_s"] for x in rs),
+                     "cpu_per_run_ms": statistics.median(x["cpu_per_run_ms"] for x in rs),
+                     "main_thread_cpu_s": statistics.median(x["main_thread_cpu_s"]
+                                                            for x in rs),
+                     "all": rs}
+    out["speedup_wall_min"] = out["1 worker"]["wall_min_s"] / out[f"{nw} workers"]["wall_min_s"]
+    out["median_s"] = out[f"{nw} workers"]["wall_median_s"]
+    out["min_s"] = out[f"{nw} workers"]["wall_min_s"]
+    return out
 
 
 # ----------------------------------------------------------------------------- B3
@@ -582,15 +649,18 @@ def report(res: dict[str, Any]) -> str:
             if "median_s" not in v:
                 lines.append(f"    {name:48s} {v}")
                 continue
-            lines.append(f"    {name:48s} median {fmt_s(v['median_s']):>9s}  min "
-                         f"{fmt_s(v['min_s']):>9s}  rel err {v['rel_err']:.1e}  "
-                         f"x{v['x_slower_than_dynsurf']:.0f}")
+            lines.append(f"    {name:48s} CPU median {fmt_s(v['cpu_median_s']):>9s}  wall "
+                         f"min {fmt_s(v['min_s']):>9s}  rel err {v['rel_err']:.1e}  "
+                         f"x{v['x_slower_than_dynsurf_cpu']:.0f} (CPU)")
     if "B2" in res:
         v = res["B2"]
-        lines.append(f"B2  {v['runs']} runs, {v['workers']} threads: median "
-                     f"{fmt_s(v['median_s'])} (CPU {fmt_s(v['cpu_median_s'])}, kernel "
-                     f"{v['kernel_per_run_ms']:.2f} ms/run), {v['per_run_ms']:.2f} ms/run, "
-                     f"{v['status_counts']}")
+        for name in (f"{v['workers']} workers", "1 worker", f"{v['workers']} workers, general path"):
+            x = v[name]
+            lines.append(f"B2  {v['runs']} runs, {name:26s}: wall min {fmt_s(x['wall_min_s'])} "
+                         f"median {fmt_s(x['wall_median_s'])}, CPU {fmt_s(x['cpu_median_s'])} "
+                         f"({x['cpu_per_run_ms']:.2f} ms/run; calling thread "
+                         f"{fmt_s(x['main_thread_cpu_s'])})")
+        lines.append(f"B2  speedup (wall minima) {v['speedup_wall_min']:.2f}x")
     if "B3" in res:
         for name, v in res["B3"].items():
             if name in ("loadavg_before_after", "when"):
@@ -638,7 +708,8 @@ def main(argv: list[str] | None = None) -> int:
                                       with_control=not a.no_control)))
     if a.b2:
         todo.append(("B2", lambda: b2(a.mc_runs or (1000 if q else 10_000), 1 if q else 3,
-                                      a.workers)))
+                                      a.workers, res.get("B1", {}).get("accuracy", {})
+                                      .get("dt", B1_DT))))
     if a.b3:
         todo.append(("B3", lambda: b3(3 if q else 5)))
     if a.profile:

@@ -159,6 +159,34 @@ def test_fast_overrides_build_the_same_scenarios_as_with_overrides():
         with_overrides_many(base, [{}, {"plant.params.m": math.nan}])
 
 
+def test_number_only_overrides_skip_validation_and_equal_the_general_path():
+    """Plant-parameter overrides are written into a copy of the base's packed ``p`` (no
+    validation or packing per run); the runs equal those made alone to the last bit, and
+    runs the slot writes cannot make (other paths, a new key, NaN, ints, record=True) take
+    the general path."""
+    base = _base(0.3)
+    ovs = [{"plant.params.m": 0.2 + 0.013 * i, "plant.params.k": 3.0 - 0.1 * i}
+           for i in range(6)]
+    ovs += [{"plant.params.c": 4}, {}, {"actuator.v_max": 8.0},
+            {"plant.params.k": 2.5, "actuator.v_max": 9.0}, {"reference.offset": 0.1}]
+    br = ds.simulate_batch(base, ovs, workers=2)
+    assert br.slot_runs == 7  # the six m/k runs and the int c; not {}, v_max, mixed, offset
+    assert br.groups == 1
+    _assert_same_as_alone(br, [base.with_(**ov) for ov in ovs], record=False)
+    # the same runs through the general path only (record=True keeps their scenarios)
+    rec = ds.simulate_batch(base, ovs, workers=1, record=True)
+    assert rec.slot_runs == 0
+    assert rec.metrics == br.metrics
+    assert all(np.array_equal(a, b) for a, b in zip(rec.final_state, br.final_state,
+                                                    strict=True))
+    new_key = [ovs[0], {"plant.params.mass": 1.0}]  # a new name: validated and packed
+    got = ds.simulate_batch(base, new_key)
+    assert got.slot_runs == 1
+    _assert_same_as_alone(got, [base.with_(**ov) for ov in new_key], record=False)
+    with pytest.raises(ds.ScenarioError, match=r"overrides\[0\]: field plant.params.m"):
+        ds.simulate_batch(base, [{"plant.params.m": math.inf}])
+
+
 def test_scenarios_argument_and_tables():
     base = _base(0.2)
     scs = [base, base.with_(**{"actuator.v_max": 9.0})]

@@ -33,7 +33,7 @@ import re
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numba
@@ -103,6 +103,10 @@ class BatchResult:
         Threads that ran kernels.
     state_names : list of list of str
         Names of the entries of each run's final state.
+    slot_runs : int
+        Runs packed by writing their overridden numbers into a copy of the base's packed
+        parameters (no validation or packing per run: :class:`_SlotWriter`); the others went
+        through validation and packing.  Either way a run's arrays are the same.
     """
 
     metrics: list[dict[str, float]]
@@ -116,6 +120,7 @@ class BatchResult:
     groups: int = 0
     workers: int = 1
     state_names: list[list[str]] = field(default_factory=list)
+    slot_runs: int = 0
 
     def __len__(self) -> int:
         return len(self.metrics)
@@ -251,6 +256,127 @@ class _OverrideBuilder:
             self.base.provenance, replaced, {})})
 
 
+#: Override paths whose value the packers copy into ``p`` as is and that no validator reads
+#: beyond "a finite float" (``dict[str, FiniteFloat]`` entries): the candidates of
+#: :class:`_SlotWriter`.  Anything else (gains, v_max, x0, schemes …) takes the general path.
+_SLOT_PATH = re.compile(r"^(plant|reference)\.params\.[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def _finite_number(v: Any) -> bool:
+    # exactly the types pydantic and the packers turn into the same float (no bool, float32…)
+    return type(v) in (int, float, np.float64) and math.isfinite(v)
+
+
+class _SlotWriter:
+    """Runs whose overrides only change numbers the packer copies: packed without pydantic.
+
+    The base is packed once.  For each distinct set of override paths that all match
+    :data:`_SLOT_PATH` and exist in the base, two probe runs go through the general path
+    (:class:`_OverrideBuilder` + :func:`~dynsurf.engine.simulate.pack`); if each path changes
+    exactly one entry of ``p`` to exactly the probe value and nothing else of the packed loop
+    (``ip``, ``x0``, ``m0``, names, kernel settings) changes, the path's slot is recorded and
+    every run with that set of paths gets a copy of the base's ``p`` with ``float(value)``
+    written into the slots — the array the general path would build, bit for bit.  A value
+    that is not a finite real number, a path that fails a probe, a ``plant`` replacing the
+    scenario's, or ``record=True`` (whose results carry the run's scenario) take the general
+    path, which validates and raises the usual one-line errors.  The slot write costs
+    ≈ 2 µs per run against ≈ 110 µs per override for validation and 21 µs for packing.
+    """
+
+    def __init__(self, base: Scenario, overrides: Sequence[dict[str, Any]],
+                 build: Callable[[int], Scenario]) -> None:
+        self.base = base
+        self.overrides = overrides
+        self.build = build
+        self.data = scenario_dict(base)
+        self.pk0: Packed | None = None
+        self.ks0: KernelSettings | None = None
+        self.slots: dict[frozenset[str], dict[str, int] | None] = {}
+        self.fast = 0
+
+    def _base_packed(self) -> tuple[Packed, KernelSettings]:
+        if self.pk0 is None:
+            self.pk0 = pack(self.base)
+            self.ks0 = kernel_settings(self.base)
+        assert self.ks0 is not None
+        return self.pk0, self.ks0
+
+    def _probe(self, paths: frozenset[str]) -> dict[str, int] | None:
+        for path in paths:
+            if not _SLOT_PATH.match(path):
+                return None
+            try:
+                if not _finite_number(get_path(self.data, path, "probe")):
+                    return None
+            except ScenarioError:
+                return None  # a new key: structural, validated by the general path
+        pk0, ks0 = self._base_packed()
+        order = sorted(paths)
+        found: dict[str, int] | None = None
+        for shift in (0.3125, 1.8125):
+            vals = {p: float(get_path(self.data, p, "probe")) * 1.5 + shift + 0.0625 * j
+                    for j, p in enumerate(order)}
+            try:
+                sc = with_overrides(self.base, vals, src="probe")
+                pk = pack(sc)
+            except ValueError:
+                return None
+            if not (_same_layout(pk, pk0) and kernel_settings(sc) == ks0):
+                return None
+            diff = np.flatnonzero(~((pk.p == pk0.p) | (np.isnan(pk.p) & np.isnan(pk0.p))))
+            slots: dict[str, int] = {}
+            for p_, v in vals.items():
+                hit = diff[pk.p[diff] == v]
+                if hit.size != 1:
+                    return None
+                slots[p_] = int(hit[0])
+            if len(set(slots.values())) != len(slots) or diff.size != len(slots):
+                return None
+            if found is not None and found != slots:
+                return None
+            found = slots
+        return found
+
+    def __call__(self, i: int) -> tuple[Packed, KernelSettings] | None:
+        """Run ``i`` packed by slot writes, or ``None`` for the general path."""
+        ov = self.overrides[i]
+        if not ov or not all(_finite_number(v) for v in ov.values()):
+            return None
+        key = frozenset(ov)
+        if key not in self.slots:
+            self.slots[key] = self._probe(key)
+        slots = self.slots[key]
+        if slots is None:
+            return None
+        pk0, ks0 = self._base_packed()
+        p = pk0.p.copy()
+        for path, v in ov.items():
+            p[slots[path]] = float(v)
+        self.fast += 1
+        return replace(pk0, p=p), ks0
+
+
+def _same_layout(a: Packed, b: Packed) -> bool:
+    """Everything but ``p`` equal (the probe's check that an override only moved numbers)."""
+    return (np.array_equal(a.ip, b.ip) and np.array_equal(a.x0, b.x0)
+            and np.array_equal(a.m0, b.m0) and a.p.size == b.p.size
+            and a.state_names == b.state_names and a.signal_names == b.signal_names
+            and a.metric_signals == b.metric_signals and a.has_memory == b.has_memory
+            and a.held_slots == b.held_slots and a.control_names == b.control_names
+            and a.inert_states == b.inert_states
+            and {k: getattr(f, "address", f) for k, f in a.functions.items()}
+            == {k: getattr(f, "address", f) for k, f in b.functions.items()}
+            and a.extra.keys() == b.extra.keys()
+            and all(callable(v) or _eq(v, b.extra[k]) for k, v in a.extra.items()))
+
+
+def _eq(a: Any, b: Any) -> bool:
+    try:
+        return bool(np.array_equal(a, b)) if isinstance(a, np.ndarray) else bool(a == b)
+    except (TypeError, ValueError):
+        return False
+
+
 def with_overrides_many(base: Scenario, overrides: Sequence[dict[str, Any]]) -> list[Scenario]:
     """``[with_overrides(base, ov) for ov in overrides]``, about three times faster.
 
@@ -367,7 +493,7 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
     walls = np.zeros(n)
     layouts: set[tuple[Any, ...]] = set()
 
-    def finish(i: int, sc: Scenario, pk: Packed, ks: KernelSettings, kernel: Any) -> None:
+    def finish(i: int, sc: Scenario | None, pk: Packed, ks: KernelSettings, kernel: Any) -> None:
         out = run_packed(pk, ks, record, kernel)
         walls[i] = out.wall
         steps[i] = out.done
@@ -376,10 +502,20 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
         status[i] = status_of(pk, out.info)
         metrics[i] = _metrics(out.acc, pk, out.done, ks.dt)
         if results is not None:
+            assert sc is not None  # record=True never takes the slot-write path
             results[i] = make_result(sc, pk, ks, out.done, out.sig_rec, out.acc, out.info,
                                      True, out.wall, "compiled (batch)")
 
-    def prepare(i: int) -> tuple[int, Scenario, Packed, KernelSettings, Any] | None:
+    fast = _SlotWriter(base, ovs, make) if (
+        isinstance(make, _OverrideBuilder) and plant is None and not record) else None
+
+    def prepare(i: int) -> tuple[int, Scenario | None, Packed, KernelSettings, Any] | None:
+        if fast is not None:
+            got = fast(i)
+            if got is not None:
+                pk, ks = got
+                layouts.add(_group_key(pk, ks, record))
+                return i, None, pk, ks, dispatch.kernel_for(pk.ip)
         try:
             sc = make(i)
             if plant is None:
@@ -402,7 +538,8 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
         return BatchResult(metrics=metrics, status=status, final_state=final, steps_done=steps,
                        overrides=ovs, results=results, wall_time_s=time.perf_counter() - t_start,
                        kernel_time_s=float(walls.sum()), groups=len(layouts),
-                       workers=nthreads, state_names=names)
+                       workers=nthreads, state_names=names,
+                       slot_runs=fast.fast if fast is not None else 0)
 
     try:
         _pipeline(n, prepare, finish, nthreads)
