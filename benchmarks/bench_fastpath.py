@@ -475,19 +475,59 @@ def b2(n: int, repeats: int, workers: int | None, dt: float = B1_DT) -> dict[str
 
 
 # ----------------------------------------------------------------------------- B3
+B3_DT_SCAN = (2.5e-3, 2e-3, 1.25e-3, 1e-3, 5e-4, 2.5e-4, 2e-4)
+B3_REF_DT = 5e-5
+B3_MARGIN_TOL = 1e-4  # absolute, on each subsystem's minimum envelope margin
+B3_RMS_TOL = 1e-3  # relative, on each subsystem's RMS tracking error
+
+
+def _b3_summary(dt: float) -> dict[str, float]:
+    """Minimum margin and RMS e of each subsystem, from samples every 1 ms (same grid for all)."""
+    sc = ds.scenario("liu2016/mimo3").with_(**{
+        "controller.variant": "corrected", "simulation.dt": dt,
+        "simulation.record_every": max(1, int(round(1e-3 / dt)))})
+    res = ds.simulate(sc, on_failure="ignore")
+    out: dict[str, float] = {"ok": float(res.ok)}
+    for j in (1, 2, 3):
+        col = res.names.index
+        out[f"min_margin{j}"] = float(res.data[-1, col(f"min_margin{j}")])
+        e = res.data[:, col(f"e{j}")]
+        out[f"RMS_e{j}"] = float(np.sqrt(np.mean(e * e)))
+    return out
+
+
+def b3_accuracy() -> dict[str, Any]:
+    """dt of the corrected P2 run by the loosest-ok rule: margins within 1e-4, RMS within 0.1 %."""
+    ref = _b3_summary(B3_REF_DT)
+    scan: dict[str, Any] = {}
+    for dt in B3_DT_SCAN:
+        got = _b3_summary(dt)
+        err = max([abs(got[f"min_margin{j}"] - ref[f"min_margin{j}"]) / B3_MARGIN_TOL
+                   for j in (1, 2, 3)]
+                  + [rel(got[f"RMS_e{j}"], ref[f"RMS_e{j}"]) / B3_RMS_TOL for j in (1, 2, 3)])
+        scan[f"{dt:g}"] = {**got, "err_over_tol": err if got["ok"] else math.inf}
+    dt = loosest_ok(B3_DT_SCAN, [scan[f"{d:g}"]["err_over_tol"] for d in B3_DT_SCAN], 1.0)
+    return {"reference": {"dt": B3_REF_DT, **ref}, "dt_scan": scan,
+            "dt": dt if dt is not None else min(B3_DT_SCAN),
+            "rule": f"loosest dt from which every finer scanned dt has every min margin within "
+                    f"{B3_MARGIN_TOL:g} and every RMS e within {B3_RMS_TOL:.1%} of dt="
+                    f"{B3_REF_DT:g}"}
+
+
 def b3(repeats: int) -> dict[str, Any]:
     if "liu2016/mimo3" not in ds.builtin_names():
         return {"pending": "no liu2016 scenario yet"}
-    out: dict[str, Any] = {}
-    # the scenario's dt (2e-4: what the printed-law runs need, docs/reproduction.md) and
-    # dt = 1e-3, at which the corrected law's run is converged (same table)
-    for label, ov in (("corrected (reaches 15 s)", {"controller.variant": "corrected"}),
-                      ("corrected, dt 1e-3", {"controller.variant": "corrected",
-                                              "simulation.dt": 1e-3}),
+    acc = b3_accuracy()
+    out: dict[str, Any] = {"accuracy": acc}
+    # at the dt chosen by the rule; at the scenario's dt (2e-4: what the printed-law runs
+    # need, docs/reproduction.md); and the printed law, which stops early
+    for label, ov in ((f"corrected, dt {acc['dt']:g} (equal accuracy)",
+                       {"controller.variant": "corrected", "simulation.dt": acc["dt"]}),
+                      ("corrected (reaches 15 s)", {"controller.variant": "corrected"}),
                       ("printed (stops early)", {})):
         sc = ds.scenario("liu2016/mimo3").with_(**ov)
         res = ds.simulate(sc, record=False, on_failure="ignore")
-        kern = []
+        kern: list[float] = []
 
         def one(sc: ds.Scenario = sc, kern: list[float] = kern) -> None:
             kern.append(ds.simulate(sc, record=False, on_failure="ignore")
@@ -552,6 +592,49 @@ def b4(cold_repeats: int, warm_repeats: int, study: str) -> dict[str, Any]:
                                 "what": "fresh process: import + one tiny P1 and P2 run, "
                                         "empty numba cache"}
     out["compile_only_warm_s"] = imp
+    return out
+
+
+_FIRST = {
+    "P1": "ds.simulate(ds.scenario('chen2016/smd-case1').with_(**{'simulation.t_final': 0.01, "
+          "'simulation.dt': 1e-3}), on_failure='ignore')",
+    "P2": "ds.simulate(ds.scenario('liu2016/mimo3').with_(**{'simulation.t_final': 0.01}), "
+          "on_failure='ignore')",
+}
+_FIRST_CHILD = ("import time, resource, json; t0 = time.perf_counter(); import dynsurf as ds; "
+                "t1 = time.perf_counter(); r0 = resource.getrusage(resource.RUSAGE_SELF); {run}; "
+                "t2 = time.perf_counter(); r1 = resource.getrusage(resource.RUSAGE_SELF); "
+                "print(json.dumps({{'import_s': t1 - t0, 'first_result_s': t2 - t1, "
+                "'first_result_cpu_s': r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime}}))")
+
+
+def compile_per_family(repeats: int) -> dict[str, Any]:
+    """Cold first result per family: a fresh interpreter and an empty numba cache each time.
+
+    ``first_result_s`` is the wall time from after ``import dynsurf`` to the first result
+    (compilation of that family's kernel included), ``first_result_cpu_s`` its CPU time (the
+    number to compare on a shared machine); one family per process, so neither pays for the
+    other.
+    """
+    out: dict[str, Any] = {"what": "fresh process, XDG_CACHE_HOME and NUMBA_CACHE_DIR empty; "
+                                   "a 0.01 s run of the family's first scenario"}
+    for fam, run in _FIRST.items():
+        rows = []
+        for _ in range(repeats):
+            with tempfile.TemporaryDirectory() as tmp:
+                env = dict(os.environ, XDG_CACHE_HOME=tmp, NUMBA_CACHE_DIR=str(Path(tmp) / "nb"))
+                load0 = os.getloadavg()[0]
+                p = subprocess.run([sys.executable, "-c", _FIRST_CHILD.format(run=run)],
+                                   capture_output=True, text=True, env=env, check=False,
+                                   timeout=1800)
+                if p.returncode != 0:
+                    return {**out, "error": p.stderr[-500:]}
+                rows.append({**json.loads(p.stdout.strip().splitlines()[-1]),
+                             "load1_before_after": [load0, os.getloadavg()[0]]})
+        out[fam] = {"first_result_min_s": min(r["first_result_s"] for r in rows),
+                    "first_result_cpu_median_s": statistics.median(
+                        r["first_result_cpu_s"] for r in rows),
+                    "all": rows}
     return out
 
 
@@ -654,7 +737,8 @@ def report(res: dict[str, Any]) -> str:
                          f"x{v['x_slower_than_dynsurf_cpu']:.0f} (CPU)")
     if "B2" in res:
         v = res["B2"]
-        for name in (f"{v['workers']} workers", "1 worker", f"{v['workers']} workers, general path"):
+        nw = v["workers"]
+        for name in (f"{nw} workers", "1 worker", f"{nw} workers, general path"):
             x = v[name]
             lines.append(f"B2  {v['runs']} runs, {name:26s}: wall min {fmt_s(x['wall_min_s'])} "
                          f"median {fmt_s(x['wall_median_s'])}, CPU {fmt_s(x['cpu_median_s'])} "
@@ -663,10 +747,10 @@ def report(res: dict[str, Any]) -> str:
         lines.append(f"B2  speedup (wall minima) {v['speedup_wall_min']:.2f}x")
     if "B3" in res:
         for name, v in res["B3"].items():
-            if name in ("loadavg_before_after", "when"):
+            if name in ("loadavg_before_after", "when", "accuracy"):
                 continue
             if isinstance(v, dict) and "median_s" in v:
-                lines.append(f"B3  {name:30s} median {fmt_s(v['median_s'])} (kernel "
+                lines.append(f"B3  {name:30s} CPU median {fmt_s(v['cpu_median_s'])} (kernel "
                              f"{fmt_s(v['kernel_median_s'])}, {v['steps_done']} steps, "
                              f"{v['ns_per_step_kernel']:.0f} ns/step) {v['status']}")
             else:
@@ -679,6 +763,11 @@ def report(res: dict[str, Any]) -> str:
             lines.append(f"B4  {v['command']}: cold {fmt_s(v['cold']['median_s'])}, warm "
                          f"{fmt_s(v['warm']['median_s'])}; compile alone (cold) "
                          f"{fmt_s(v['compile_only_cold']['median_s'])}")
+    if "compile" in res and "error" not in res["compile"]:
+        for fam in _FIRST:
+            v = res["compile"][fam]
+            lines.append(f"cold first result {fam}: wall min {fmt_s(v['first_result_min_s'])}, "
+                         f"CPU median {fmt_s(v['first_result_cpu_median_s'])}")
     if "profile" in res:
         lines.append(f"P1 step profile (ns): {json.dumps(res['profile'])}")
     return "\n".join(lines)
@@ -691,6 +780,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--b3", action="store_true", help="P2 study run")
     ap.add_argument("--b4", action="store_true", help="dynsurf reproduce cold / warm")
     ap.add_argument("--profile", action="store_true", help="per-step cost breakdown of P1")
+    ap.add_argument("--compile", action="store_true",
+                    help="cold first result per family (empty numba cache)")
     ap.add_argument("--quick", action="store_true", help="fewer repeats, 1 000-run B2")
     ap.add_argument("--no-control", action="store_true", help="skip python-control in B1")
     ap.add_argument("--mc-runs", type=int, default=None, help="B2 runs (default 10 000)")
@@ -698,8 +789,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--study", default="all", help="B4 study (default: all)")
     ap.add_argument("--out", type=Path, default=RESULTS, help="JSON file to merge into")
     a = ap.parse_args(argv)
-    if not (a.b1 or a.b2 or a.b3 or a.b4 or a.profile):
-        a.b1 = a.b2 = a.b3 = a.b4 = a.profile = True
+    if not (a.b1 or a.b2 or a.b3 or a.b4 or a.profile or a.compile):
+        a.b1 = a.b2 = a.b3 = a.b4 = a.profile = a.compile = True
     q = a.quick
     res: dict[str, Any] = {"machine": machine(), "when": time.strftime("%Y-%m-%d %H:%M:%S")}
     todo: list[tuple[str, Callable[[], dict[str, Any]]]] = []
@@ -714,6 +805,8 @@ def main(argv: list[str] | None = None) -> int:
         todo.append(("B3", lambda: b3(3 if q else 5)))
     if a.profile:
         todo.append(("profile", profile_p1))
+    if a.compile:
+        todo.append(("compile", lambda: compile_per_family(1 if q else 2)))
     if a.b4:
         todo.append(("B4", lambda: b4(1 if q else 2, 2 if q else 3, a.study)))
     for name, fn in todo:
