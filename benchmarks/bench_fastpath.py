@@ -408,6 +408,7 @@ def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
         if "cpu_median_s" in v:
             v["x_slower_than_dynsurf_cpu"] = v["cpu_median_s"] / base["cpu_median_s"]
             v["x_slower_than_dynsurf_wall_min"] = v["min_s"] / base["min_s"]
+            v["x_slower_than_dynsurf"] = v["median_s"] / base["median_s"]  # wall, as before
     return out
 
 
@@ -469,8 +470,10 @@ def b2(n: int, repeats: int, workers: int | None, dt: float = B1_DT) -> dict[str
                                                             for x in rs),
                      "all": rs}
     out["speedup_wall_min"] = out["1 worker"]["wall_min_s"] / out[f"{nw} workers"]["wall_min_s"]
-    out["median_s"] = out[f"{nw} workers"]["wall_median_s"]
-    out["min_s"] = out[f"{nw} workers"]["wall_min_s"]
+    main = out[f"{nw} workers"]  # the keys earlier versions of this entry had
+    out.update(median_s=main["wall_median_s"], min_s=main["wall_min_s"],
+               cpu_median_s=main["cpu_median_s"], per_run_ms=main["wall_median_s"] / n * 1e3,
+               status_counts=main["all"][-1]["status_counts"])
     return out
 
 
