@@ -73,8 +73,17 @@ class ReportError(ValueError):
 
 
 # ----------------------------------------------------------------------------- detection
+def series_path(json_path: Path) -> Path | None:
+    """The stored series beside a run's ``NAME.json``: ``NAME.parquet`` or ``NAME.csv``."""
+    for suffix in (".parquet", ".csv"):
+        p = json_path.with_suffix(suffix)
+        if p.is_file():
+            return p
+    return None
+
+
 def _is_run_json(path: Path) -> bool:
-    if not path.with_suffix(".csv").is_file():
+    if series_path(path) is None:
         return False
     try:
         meta = json.loads(path.read_text(encoding="utf-8"))
@@ -185,33 +194,54 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+def _read_columns(path: Path, names: Iterable[str] | None) -> tuple[list[str], np.ndarray]:
+    """Signal names and ``[t, signals…]`` columns of a stored series (CSV or Parquet)."""
+    want = None if names is None else set(names)
+    if path.suffix == ".parquet":
+        try:
+            import pyarrow.parquet as pq
+        except ImportError:
+            raise ReportError(f"{path}: reading Parquet series needs pyarrow: pip install "
+                              "'dynsurf[sweep]'") from None
+        header = pq.read_schema(path).names
+        keep = [n for n in header[1:] if want is None or n in want]
+        table = pq.read_table(path, columns=[header[0], *keep])
+        data = np.column_stack([table.column(i).to_numpy() for i in range(table.num_columns)])
+        return keep, data
+    with path.open(encoding="utf-8") as fh:
+        header = fh.readline().strip().split(",")
+    cols = [i for i, n in enumerate(header) if i > 0 and (want is None or n in want)]
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, usecols=[0, *cols])
+    return [header[i] for i in cols], data
+
+
 def read_run(csv_path: Path, meta: Mapping[str, Any] | None = None,
              names: Iterable[str] | None = None) -> Any:
-    """A stored run (``NAME.csv`` + ``NAME.json``) as a :class:`~dynsurf.results.Result`.
+    """A stored run (``NAME.parquet`` or ``NAME.csv`` + ``NAME.json``) as a Result.
 
     Parameters
     ----------
     csv_path : Path
-        The time series (header row ``t,signal,…``).
+        The time series (CSV with header row ``t,signal,…``, or Parquet with those columns).
     meta : mapping, optional
         Its JSON (default: read from ``NAME.json`` beside it).
     names : iterable of str, optional
         Read only these signals (those the file has).
+
+    Returns
+    -------
+    dynsurf.results.result.Result
     """
     from dynsurf.results.result import Result, Status
 
     if meta is None:
         meta = _read_json(csv_path.with_suffix(".json"))
-    with csv_path.open(encoding="utf-8") as fh:
-        header = fh.readline().strip().split(",")
-    cols = [i for i, n in enumerate(header) if i > 0
-            and (names is None or n in set(names))]
-    data = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2, usecols=[0, *cols])
+    cols, data = _read_columns(csv_path, names)
     st = meta.get("status", {}) or {}
     status = Status(code=int(st.get("code", 0)), time=_num(st.get("time")),
                     where=str(st.get("where", "")), value=_num(st.get("value")))
     return Result(t=data[:, 0].copy(), data=data[:, 1:].copy(),
-                  names=[header[i] for i in cols], scenario=dict(meta.get("scenario", {})),
+                  names=cols, scenario=dict(meta.get("scenario", {})),
                   settings=dict(meta.get("settings", {})), status=status)
 
 
@@ -343,10 +373,11 @@ def _runs(study_dir: Path) -> list[tuple[Path, dict[str, Any]]]:
     """``(csv, json)`` of every stored run of a study, in file order."""
     out = []
     for js in sorted((study_dir / "runs").glob("*.json")):
-        if js.with_suffix(".csv").is_file():
+        series = series_path(js)
+        if series is not None:
             meta = _read_json(js)
             if isinstance(meta, dict) and "scenario" in meta:
-                out.append((js.with_suffix(".csv"), meta))
+                out.append((series, meta))
     return out
 
 
@@ -640,7 +671,8 @@ def run_report(d: Path, command: str | None, figures: bool = True) -> Report:
             from dynsurf.reports import study_figures
 
             try:
-                sec.blocks += study_figures.run_figures(p.with_suffix(".csv"), meta, uid)
+                sec.blocks += study_figures.run_figures(series_path(p) or p.with_suffix(".csv"),
+                                                         meta, uid)
             except Exception as err:  # noqa: BLE001 - a figure must not cost the report
                 sec.blocks.append(Text(f"figure could not be drawn: {type(err).__name__}: "
                                        f"{err}", "warning"))

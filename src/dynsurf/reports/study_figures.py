@@ -77,7 +77,7 @@ def chen2016_figures(runs: list[tuple[Path, dict[str, Any]]], uid: list[int]) ->
         desc = (sc0.get("scenario") or {}).get("description", case)
         f_tr, f_er, f_in = p1.FIGURES.get(case, (0, 0, 0))
         cf = (lambda n: f"cf. P1 Fig. {n}: ") if f_tr else (lambda n: "")  # noqa: E731
-        src = (f"the nominal runs' stored series, chen2016/runs/{case}_*.csv, in "
+        src = (f"the nominal runs' stored series, chen2016/runs/{case}_*{rs[0][0].suffix}, in "
                f"{REPORT_BINS} time bins that keep each bin's extremes")
         cap = f"{cf(f_tr)}{desc}"
         out.append(_fig(sp.tracking_figure(nominal, cap), uid, cap,
