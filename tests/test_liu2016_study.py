@@ -1,6 +1,7 @@
 """The shipped P2 scenario and the ``reproduce liu2016`` study."""
 
 import csv
+import json
 import math
 
 import numpy as np
@@ -59,9 +60,16 @@ def test_reference_values_at_zero():
     assert r["lower3"][0] == pytest.approx(-1.6) and r["upper3"][0] == pytest.approx(0.8 * 1.6)
 
 
-def test_quick_reproduce_writes_rows_figures_and_series(tmp_path):
-    seen = []
-    out = study.reproduce(tmp_path, seen.append, quick=True)
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    """One quick ``reproduce`` shared by the tests below: (output root, StudyOutput, progress)."""
+    root = tmp_path_factory.mktemp("liu2016_quick")
+    seen: list[str] = []
+    return root, study.reproduce(root, seen.append, quick=True), seen
+
+
+def test_quick_reproduce_writes_rows_figures_and_series(quick):
+    tmp_path, out, seen = quick
     assert len(seen) == study.planned_runs() == 4
     assert len(out.rows) == 12
     schemes = {r["scheme"] for r in out.rows}
@@ -102,6 +110,10 @@ def test_full_study_outcomes(tmp_path):
     for j in (1, 2, 3):
         assert rows[("liu2016-noppc", j)]["t_first_violation"] < 1.0
     assert 2.0 < rows[("liu2016-corrected-noppc", 3)]["t_first_violation"] < 6.0
+    # spec §3.9: the printed law cannot work; the corrected one meets the bounds claims
+    verdicts = {c["id"]: c["outcome"] for c in study.check_claims(out.rows)}
+    assert verdicts["mimo3/printed-law"] == "fails"
+    assert verdicts["mimo3/inside-bounds"] == verdicts["mimo3/ppc-beats-baseline"] == "holds"
 
 
 def test_a_stop_on_an_inert_state_says_so():
@@ -110,3 +122,80 @@ def test_a_stop_on_an_inert_state_says_so():
     res = ds.simulate(ds.scenario("liu2016/mimo3"), record=False, on_failure="ignore")
     assert res.status.name == "diverged" and "a3_1" in res.status.where
     assert "inert state" in res.status.message and "step-1 networks are off" in res.status.message
+
+
+# ----------------------------------------------------------------------------- claims
+VERDICTS = {"holds", "fails", "tie", "n/a"}  # chen2016.check_claims's, what the report marks
+
+
+def test_quick_reproduce_writes_every_claim_with_a_verdict(quick):
+    root, out, _ = quick
+    doc = json.loads((root / "liu2016" / "claims.json").read_text(encoding="utf-8"))
+    assert doc["study"] == "liu2016" and doc["quick"] is True
+    ids = [c["id"] for c in doc["claims"]]
+    assert len(ids) == len(set(ids)) >= 6
+    for c in doc["claims"]:
+        assert c["outcome"] in VERDICTS, c
+        assert c["holds"] == (c["outcome"] == "holds")
+        assert c["claim"] and c["test"] and isinstance(c["values"], dict) and c["values"]
+        assert c["id"] in out.text  # and in the terminal text
+    assert (root / "liu2016" / "claims.json") in out.files
+    # the quick horizon ends before the [10, 15] s window: not computable, not a verdict
+    assert {c["id"]: c["outcome"] for c in doc["claims"]}["mimo3/small-error"] == "n/a"
+
+
+def _doctor(rows, scheme, j=None, **changes):
+    """A copy of the study's rows with ``changes`` applied to ``scheme`` (subsystem ``j``)."""
+    out = []
+    for r in rows:
+        r = dict(r)
+        if r["scheme"] == scheme and (j is None or r["subsystem"] == j):
+            r.update(changes)
+        out.append(r)
+    return out
+
+
+def _verdicts(rows):
+    return {c["id"]: c["outcome"] for c in study.check_claims(rows)}
+
+
+def test_a_violated_bound_refutes_the_inside_bounds_claim(quick):
+    rows = quick[1].rows
+    assert _verdicts(rows)["mimo3/inside-bounds"] == "holds"  # 0.5 s of the corrected law
+    bad = _doctor(rows, study.CORRECTED, 3, min_margin=-1e-3, t_first_violation=0.25)
+    assert _verdicts(bad)["mimo3/inside-bounds"] == "fails"
+    stopped = _doctor(rows, study.CORRECTED, status="bound violation")
+    v = _verdicts(stopped)
+    assert v["mimo3/inside-bounds"] == "fails" and v["mimo3/bounded-signals"] == "fails"
+
+
+def test_thresholded_claims_flip_at_their_thresholds(quick):
+    rows = quick[1].rows
+    rho_inf = [s.ppc.rho_inf for s in ds.scenario("liu2016/mimo3").controller.subsystems]
+    frac = study.SMALL_ERROR_FRAC
+    lim = study.FIG8_V_SPAN * (1 + study.FIG8_READ_TOL)
+    small = rows
+    for j, x in enumerate(rho_inf, start=1):
+        small = _doctor(small, study.CORRECTED, j, rms_e_last5=0.9 * frac * x,
+                        max_abs_v_after_1s=0.9 * lim)
+    v = _verdicts(small)
+    assert v["mimo3/small-error"] == "holds" and v["mimo3/fig8-input-range"] == "holds"
+    big = _doctor(small, study.CORRECTED, 2, rms_e_last5=1.1 * frac * rho_inf[1],
+                  max_abs_v_after_1s=1.1 * lim)
+    v = _verdicts(big)
+    assert v["mimo3/small-error"] == "fails" and v["mimo3/fig8-input-range"] == "fails"
+
+
+def test_the_baseline_and_printed_law_claims_follow_their_runs(quick):
+    rows = quick[1].rows
+    # over the quick horizon the corrected baseline has not left its bounds yet
+    assert _verdicts(rows)["mimo3/ppc-beats-baseline"] == "fails"
+    crossed = _doctor(rows, f"{study.CORRECTED}-noppc", 3, t_first_violation=0.4)
+    assert _verdicts(crossed)["mimo3/ppc-beats-baseline"] == "holds"
+    # a printed law that ran through, inside its bounds, would pass; one that diverges fails
+    good = _doctor(rows, study.PRINTED, status="ok", t_first_violation=None, min_margin=0.1)
+    assert _verdicts(good)["mimo3/printed-law"] == "holds"
+    assert _verdicts(_doctor(good, study.PRINTED, status="diverged"))["mimo3/printed-law"] \
+        == "fails"
+    missing = [r for r in rows if r["scheme"] != study.PRINTED]
+    assert _verdicts(missing)["mimo3/printed-law"] == "n/a"

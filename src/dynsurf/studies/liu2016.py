@@ -11,7 +11,9 @@ Four runs of the shipped scenario ``liu2016/mimo3`` (its ``[study].runs`` table)
 A run with PPC on stops at the first bound violation (status BOUND_VIOLATION, never clipped);
 every run keeps all it computed up to its stop.
 
-Outputs under ``out/liu2016/``: ``table.txt`` (what :attr:`StudyOutput.text` holds),
+Outputs under ``out/liu2016/``: ``table.txt`` (what :attr:`StudyOutput.text` holds: the table
+and the claims), ``claims.json`` (the claims of spec §3.8–3.9 checked numerically, see
+:func:`check_claims`),
 ``figures/*.png`` (in the style of P2 Figs. 2–11: outputs against references, each ``e_j``
 between its two bounds, ``v_j`` and ``u_j``, and errors with against without PPC) and
 ``runs/<scheme>.csv|json`` (time series of the main signals, thinned to at most
@@ -221,6 +223,205 @@ def figures(runs: dict[str, Result], fig_dir: Path, fmt: str = "png") -> list[Pa
     return files
 
 
+# ----------------------------------------------------------------------------- claims
+#: The paper's scheme as printed, and our corrected final step (spec §3.9), each with PPC on;
+#: ``<scheme>-noppc`` is the same law with PPC off (spec §3.6 baseline).
+PRINTED = "liu2016"
+CORRECTED = "liu2016-corrected"
+#: "Converge to a small neighbourhood": RMS e_j over [10, 15] s at most this fraction of the
+#: prescribed steady-state bound ς_∞j.  ς_∞ is the neighbourhood the paper prescribes itself;
+#: half of it asks the error to sit well inside it, not merely to stay below it (which the
+#: inside-bounds claim already checks).
+SMALL_ERROR_FRAC = 0.5
+#: Fig. 8's range of v_j, read from its axis ticks (spec §3.8: "about ±5").
+FIG8_V_SPAN = 5.0
+#: Reading tolerance on :data:`FIG8_V_SPAN`: values read off axis ticks are approximate, so
+#: |v_j| up to 20 % beyond the span still counts as inside Fig. 8's range.
+FIG8_READ_TOL = 0.2
+
+
+def _by_scheme(rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    out: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        out.setdefault(r["scheme"], []).append(r)
+    return {k: sorted(v, key=lambda r: r["subsystem"]) for k, v in out.items()}
+
+
+def _nan(v: Any) -> bool:
+    return v is None or (isinstance(v, float) and math.isnan(v))
+
+
+def _completed(rs: list[dict[str, Any]]) -> bool:
+    """The run reached its horizon (status ok): no bound violation, no divergence, no stop."""
+    return all(r["status"] == "ok" for r in rs)
+
+
+def _inside_bounds(rs: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
+    if not rs:
+        return "n/a", {}
+    vals: dict[str, Any] = {f"min margin e{r['subsystem']}": r["min_margin"] for r in rs}
+    vals |= {f"1st violation e{r['subsystem']}": r["t_first_violation"] for r in rs}
+    vals["end"] = rs[0]["t_end"]
+    ok = _completed(rs) and all(r["t_first_violation"] is None and r["min_margin"] > 0.0
+                                for r in rs)
+    return ("holds" if ok else "fails"), vals
+
+
+def _small_error(rs: list[dict[str, Any]], rho_inf: list[float]) -> tuple[str, dict[str, Any]]:
+    if not rs:
+        return "n/a", {}
+    vals: dict[str, Any] = {f"RMS e{r['subsystem']}": r["rms_e_last5"] for r in rs}
+    vals |= {f"{SMALL_ERROR_FRAC:g}·ς_∞{j}": SMALL_ERROR_FRAC * x
+             for j, x in enumerate(rho_inf, start=1)}
+    if not _completed(rs):
+        return "fails", vals | {"end": rs[0]["t_end"]}  # stopped before the window
+    if any(_nan(r["rms_e_last5"]) for r in rs):
+        return "n/a", vals  # horizon shorter than the window (quick mode)
+    ok = all(r["rms_e_last5"] <= SMALL_ERROR_FRAC * rho_inf[r["subsystem"] - 1] for r in rs)
+    return ("holds" if ok else "fails"), vals
+
+
+def _bounded(rs: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
+    if not rs:
+        return "n/a", {}
+    vals: dict[str, Any] = {f"max|v{r['subsystem']}|": r["max_abs_v"] for r in rs}
+    vals |= {f"max|u{r['subsystem']}|": r["max_abs_u"] for r in rs}
+    vals["status"] = rs[0]["status"]
+    ok = _completed(rs) and all(math.isfinite(r["max_abs_v"]) and math.isfinite(r["max_abs_u"])
+                                for r in rs)
+    return ("holds" if ok else "fails"), vals
+
+
+def _fig8_range(rs: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
+    if not rs:
+        return "n/a", {}
+    vals: dict[str, Any] = {f"max|v{r['subsystem']}|, t >= 1 s": r["max_abs_v_after_1s"]
+                            for r in rs}
+    if not _completed(rs):
+        return "fails", vals | {"end": rs[0]["t_end"]}
+    if any(_nan(r["max_abs_v_after_1s"]) for r in rs):
+        return "n/a", vals
+    lim = FIG8_V_SPAN * (1.0 + FIG8_READ_TOL)
+    ok = all(r["max_abs_v_after_1s"] <= lim for r in rs)
+    return ("holds" if ok else "fails"), vals
+
+
+def _beats_baseline(on: list[dict[str, Any]], off: list[dict[str, Any]]
+                    ) -> tuple[str, dict[str, Any]]:
+    if not on or not off:
+        return "n/a", {}
+    inside, _ = _inside_bounds(on)
+    vals: dict[str, Any] = {f"no PPC: 1st violation e{r['subsystem']}": r["t_first_violation"]
+                            for r in off}
+    vals["PPC on: inside bounds"] = inside
+    crossed = any(r["t_first_violation"] is not None for r in off)
+    return ("holds" if inside == "holds" and crossed else "fails"), vals
+
+
+def check_claims(rows: list[dict[str, Any]], sc: Scenario | None = None
+                 ) -> list[dict[str, Any]]:
+    """The claims of P2 (spec §3.8), operationalised and checked on the study's four runs.
+
+    Parameters
+    ----------
+    rows : list of dict
+        The study's table, :func:`subsystem_rows` of every run (keyed by ``scheme``).
+    sc : Scenario, optional
+        The study's scenario, for the prescribed bounds ς_∞j (default ``liu2016/mimo3``).
+
+    Returns
+    -------
+    list of dict
+        One record per claim, as :func:`dynsurf.studies.chen2016.check_claims` writes them:
+        ``id``, ``case``, ``claim``, ``test``, ``values``, ``outcome`` (``holds``, ``fails``
+        or ``n/a``: not computable, e.g. in quick mode, whose horizon ends before the
+        [10, 15] s window), ``holds`` and ``note``.
+
+    Notes
+    -----
+    The printed law stops within the first second (spec §3.9), so the performance claims are
+    checked on our corrected final step (:data:`CORRECTED`), each note saying what the same
+    test gives for the printed law (:data:`PRINTED`); the last claim, that the printed law
+    achieves them, is checked on its own.
+    """
+    from dynsurf.studies.chen2016 import _all_of, _claim  # one claim record for the report
+
+    sc = load(SCENARIO) if sc is None else sc
+    rho_inf = [float(s.ppc.rho_inf) for s in sc.controller.subsystems]
+    by = _by_scheme(rows)
+    case = sc.scenario.case
+    cor, pri = by.get(CORRECTED, []), by.get(PRINTED, [])
+    cor_off, pri_off = by.get(f"{CORRECTED}-noppc", []), by.get(f"{PRINTED}-noppc", [])
+    on = f"{CORRECTED} (our corrected final step, spec §3.9; PPC on)"
+    cl: list[dict[str, Any]] = []
+
+    def add(name: str, text: str, test: str, res: tuple[str, dict[str, Any]],
+            printed: tuple[str, dict[str, Any]]) -> None:
+        cl.append(_claim(f"{case}/{name}", case, text, test, res[1], res[0],
+                         note=f"the same test on the printed law ({PRINTED}): {printed[0]}"))
+
+    add("inside-bounds", "The tracking errors stay strictly inside their prescribed bounds "
+        "for all t (Figs. 5-7)",
+        f"{on}: the run reaches T_f, no bound is crossed and the smallest envelope margin of "
+        "every e_j is > 0", _inside_bounds(cor), _inside_bounds(pri))
+    add("small-error", "The tracking errors converge to a small neighbourhood of zero; the "
+        "outputs track the references almost overlapping (Figs. 2-4)",
+        f"{on}: RMS e_j over [10, 15] s <= {SMALL_ERROR_FRAC:g} × ς_∞j (the prescribed "
+        "steady-state bound) for every j", _small_error(cor, rho_inf),
+        _small_error(pri, rho_inf))
+    add("bounded-signals", "All closed-loop signals are bounded",
+        f"{on}: the run reaches T_f without a divergence stop (every state checked at every "
+        "step) and max|v_j|, max|u_j| are finite", _bounded(cor), _bounded(pri))
+    add("fig8-input-range", "The control inputs v_j stay within Fig. 8's range of about ±5",
+        f"{on}: max|v_j| over t >= 1 s <= {FIG8_V_SPAN:g} × (1 + {FIG8_READ_TOL:g}) (the span "
+        "read from the axis ticks, with a reading tolerance)", _fig8_range(cor),
+        _fig8_range(pri))
+    add("ppc-beats-baseline", "Without PPC the comparison controller leaves the bounds "
+        "(Figs. 9-11), the proposed scheme does not",
+        f"{on} keeps every e_j inside its bounds and the same law with PPC off "
+        f"({CORRECTED}-noppc) crosses at least one bound", _beats_baseline(cor, cor_off),
+        _beats_baseline(pri, pri_off))
+    ins, ins_v = _inside_bounds(pri)
+    bnd, bnd_v = _bounded(pri)
+    vals: dict[str, Any] = {"status": pri[0]["status_message"] if pri else math.nan,
+                            "end": pri[0]["t_end"] if pri else math.nan}
+    vals |= {f"min rel. margin e{r['subsystem']}": r["min_rel_margin"] for r in pri}
+    vals |= {k: v for k, v in bnd_v.items() if k.startswith("max|v")}
+    cl.append(_claim(f"{case}/printed-law", case,
+                     "The printed control law (eqs. 15-45 with eq. 61) achieves all of the "
+                     "above",
+                     f"{PRINTED} (PPC on, resolutions of spec §3.7) passes the inside-bounds "
+                     "and bounded-signals tests", vals,
+                     "n/a" if not pri else _all_of([ins, bnd]),
+                     note="spec §3.9: the printed last step has no feedback path from e_j "
+                          "to v_j, which is why the claims above are checked on our "
+                          "correction"))
+    return cl
+
+
+def claims_text(claims: list[dict[str, Any]]) -> str:
+    """The claims and their verdicts as terminal text."""
+    from dynsurf.studies.chen2016 import _fv
+
+    lines = ["Claims of the paper (spec §3.8-3.9), checked numerically:"]
+    for c in claims:
+        vals = ", ".join(f"{k} = {_fv(v)}" for k, v in c["values"].items())
+        lines.append(f"  [{c['outcome']:^5}] {c['id']}: {c['claim']}")
+        lines.append(f"          test: {c['test']}; {vals}")
+        if c["note"]:
+            lines.append(f"          note: {c['note']}")
+    return "\n".join(lines)
+
+
+def claims_json(claims: list[dict[str, Any]], quick: bool) -> str:
+    """``claims.json``: the claims, the thresholds they use and whether this was quick mode."""
+    return json_text({"study": STUDY, "quick": quick,
+                      "thresholds": {"small_error_frac": SMALL_ERROR_FRAC,
+                                     "fig8_v_span": FIG8_V_SPAN,
+                                     "fig8_read_tol": FIG8_READ_TOL},
+                      "claims": claims})
+
+
 # ----------------------------------------------------------------------------- entry point
 def warm_up(sc: Scenario) -> None:
     """Compile (or load from cache) the loop with a three-step run, so wall times are runs'."""
@@ -263,6 +464,8 @@ def reproduce(out: Path, progress: Progress | None = None, quick: bool = False,
         if progress is not None:
             progress(f"{STUDY} {scheme}: {res.status.message}")
     files += figures(runs, root / "figures", fmt=fmt)
-    text = table_text(rows)
+    claims = check_claims(rows, plan[0][1])
+    text = fit_width(table_text(rows) + "\n\n" + claims_text(claims))
+    files.append(write_text(root / "claims.json", claims_json(claims, quick)))
     files.append(write_text(root / "table.txt", text + "\n"))
     return StudyOutput(rows=rows, text=text, files=files)
