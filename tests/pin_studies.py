@@ -8,7 +8,8 @@ What is pinned (no wall times, no paths):
   (Tables 1–4 and the flexible-joint runs: case, scheme, v_max), the run's status, and the
   verdict (``outcome``) of every claim of ``claims.json``;
 * ``liu2016.json``: P2's study table: per variant and subsystem the status, the first
-  violation time, the min margins (absolute, relative) and their time, and the end time.
+  violation time, the min margins (absolute, relative) and their time, and the end time; and
+  the verdict (``outcome``) of every claim of ``claims.json``.
 
 Metrics compare to 1e-9 relative; verdicts, statuses and ``None`` entries exactly.
 """
@@ -51,18 +52,21 @@ def compute_chen2016(workers: int = 2) -> dict[str, Any]:
 
 
 def compute_liu2016() -> dict[str, Any]:
-    """P2: the study table (per variant and subsystem)."""
+    """P2: the study table (per variant and subsystem) and the claims' verdicts."""
     from dynsurf.engine.simulate import simulate
     from dynsurf.studies import liu2016 as m
 
     plan = m.run_scenarios(False)
     m.warm_up(plan[0][1])
     table = {}
+    rows = []
     for scheme, sc in plan:
         res = simulate(sc, on_failure="ignore")
         for row in m.subsystem_rows(scheme, sc, res):
             table[f"{scheme}|{row['subsystem']}"] = {k: _num(row[k]) for k in P2_FIELDS}
-    return {"table": table}
+            rows.append(row)
+    verdicts = {cl["id"]: cl["outcome"] for cl in m.check_claims(rows, plan[0][1])}
+    return {"table": table, "claims": verdicts}
 
 
 def header(what: str) -> dict[str, Any]:
