@@ -155,13 +155,16 @@ def test_reproduce_writes_both_reports_beside_metrics_csv(out):
     assert [p for p in links if not (out / p).is_file()] == []  # each links a real file
 
 
-def test_report_lists_every_claim_with_its_verdict_and_test(out):
-    claims = json.loads((out / "chen2016" / "claims.json").read_text())["claims"]
+@pytest.mark.parametrize("study", ["chen2016", "liu2016"])
+def test_report_lists_every_claim_with_its_verdict_and_test(out, study):
+    claims = json.loads((out / study / "claims.json").read_text())["claims"]
     page = (out / "report.html").read_text(encoding="utf-8")
     md = (out / "report.md").read_text(encoding="utf-8")
+    section = page.split(f'data-section="{study}-claims"')[1].split("data-section=")[0]
+    assert claims and "writes no claims file" not in section
     for c in claims:
         row = re.search(r"<tr><td class=\"(\w+)\">([^<]*)</td><td>"
-                        + re.escape(html._e(c["id"])) + r"</td>(.*?)</tr>", page)
+                        + re.escape(html._e(c["id"])) + r"</td>(.*?)</tr>", section)
         assert row is not None, c["id"]
         assert row.group(2) == c["outcome"]
         assert html._e(c["test"]) in row.group(3)
