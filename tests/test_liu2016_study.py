@@ -138,8 +138,9 @@ def test_quick_reproduce_writes_every_claim_with_a_verdict(quick):
         assert c["outcome"] in VERDICTS, c
         assert c["holds"] == (c["outcome"] == "holds")
         assert c["claim"] and c["test"] and isinstance(c["values"], dict) and c["values"]
-        assert c["id"] in out.text  # and in the terminal text
+        assert c["id"] in out.text  # and in the terminal text, marked as quick
     assert (root / "liu2016" / "claims.json") in out.files
+    assert "verdicts not meaningful" in out.text
     # the quick horizon ends before the [10, 15] s window: not computable, not a verdict
     assert {c["id"]: c["outcome"] for c in doc["claims"]}["mimo3/small-error"] == "n/a"
 

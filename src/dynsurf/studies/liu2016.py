@@ -399,11 +399,12 @@ def check_claims(rows: list[dict[str, Any]], sc: Scenario | None = None
     return cl
 
 
-def claims_text(claims: list[dict[str, Any]]) -> str:
-    """The claims and their verdicts as terminal text."""
+def claims_text(claims: list[dict[str, Any]], quick: bool = False) -> str:
+    """The claims and their verdicts as terminal text (``quick``: say the horizon was cut)."""
     from dynsurf.studies.chen2016 import _fv
 
-    lines = ["Claims of the paper (spec §3.8-3.9), checked numerically:"]
+    lines = ["Claims of the paper (spec §3.8-3.9), checked numerically"
+             + (" [QUICK MODE: verdicts not meaningful]:" if quick else ":")]
     for c in claims:
         vals = ", ".join(f"{k} = {_fv(v)}" for k, v in c["values"].items())
         lines.append(f"  [{c['outcome']:^5}] {c['id']}: {c['claim']}")
@@ -465,7 +466,7 @@ def reproduce(out: Path, progress: Progress | None = None, quick: bool = False,
             progress(f"{STUDY} {scheme}: {res.status.message}")
     files += figures(runs, root / "figures", fmt=fmt)
     claims = check_claims(rows, plan[0][1])
-    text = fit_width(table_text(rows) + "\n\n" + claims_text(claims))
+    text = fit_width(table_text(rows) + "\n\n" + claims_text(claims, quick))
     files.append(write_text(root / "claims.json", claims_json(claims, quick)))
     files.append(write_text(root / "table.txt", text + "\n"))
     return StudyOutput(rows=rows, text=text, files=files)
