@@ -9,8 +9,9 @@ Usage (from the repository root, with the test extras installed)::
     python scripts/mutation.py --json out.json # also write the results
 
 Each mutant is a (file, original text, mutated text) triple over ``src/dynsurf/blocks`` and
-``src/dynsurf/loops``: a sign, a coefficient or a routing in an equation.  For each, the tree
-is copied to a temporary folder, the mutant applied *to the copy only* (the repository is
+``src/dynsurf/loops``: a sign, a coefficient or a routing in an equation.  The committed tree
+(``git archive HEAD``; ``--worktree``: the working tree) is snapshot once; for each mutant the
+snapshot is copied to a temporary folder, the mutant applied *to the copy only* (the repository is
 never edited, so it is safe while others use the tree), and the fast equation tests run there
 (``-x``, default suite only) with ``PYTHONPATH`` on the copy (checked before each run) and
 private numba and XDG caches; a mutant is *killed* when the tests fail.  The fast tests are
@@ -181,6 +182,15 @@ def _copy_tree(dest: Path, src: Path = ROOT) -> Path:
     return dest
 
 
+def _export_head(dest: Path) -> Path:
+    """Export the committed tree (``git archive HEAD``) to ``dest``; return it."""
+    dest.mkdir(parents=True)
+    arch = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", "HEAD"],
+                          capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
+    return dest
+
+
 def _env(tree: Path, tmp: Path) -> dict[str, str]:
     """Environment of a run in ``tree``: its ``src`` first, a private numba and XDG cache."""
     env = dict(os.environ, PYTHONPATH=str(tree / "src"),
@@ -300,6 +310,9 @@ def main() -> int:
     ap.add_argument("--list", action="store_true", help="list the mutants and exit")
     ap.add_argument("--check", action="store_true",
                     help="only check that every mutant's original text is found once")
+    ap.add_argument("--worktree", action="store_true",
+                    help="mutate a copy of the working tree (uncommitted edits included) "
+                         "instead of the committed tree (HEAD)")
     ap.add_argument("--no-baseline", action="store_true",
                     help="skip the run of the fast tests on the unmutated copy")
     ap.add_argument("--timeout", type=float, default=900.0, help="per mutant, seconds")
@@ -318,9 +331,10 @@ def main() -> int:
         print(f"{len(idx) - len(stale)} of {len(idx)} mutants apply")
         return 1 if stale else 0
     with tempfile.TemporaryDirectory(prefix="dynsurf-snapshot-") as snap:
-        # one snapshot of the tree at the start: edits made while the run goes on (it takes
-        # a while) reach neither the baseline nor any mutant
-        snapshot = _copy_tree(Path(snap) / "tree")
+        # one snapshot at the start (the committed tree, or with --worktree the working tree):
+        # edits made while the run goes on (it takes a while) reach no baseline or mutant
+        snapshot = (_copy_tree(Path(snap) / "tree") if a.worktree
+                    else _export_head(Path(snap) / "tree"))
         if not a.no_baseline:
             b = baseline(a.timeout, snapshot)
             print(f"baseline (unmutated copy): {b}", flush=True)
