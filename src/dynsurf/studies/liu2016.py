@@ -16,9 +16,10 @@ Outputs under ``out/liu2016/``: ``table.txt`` (what :attr:`StudyOutput.text` hol
 between its two bounds, ``v_j`` and ``u_j``, and errors with against without PPC) and
 ``runs/<scheme>.csv|json`` (time series of the main signals, thinned to at most
 :data:`MAX_STORED` samples, and the run's scenario, settings and status).  The margins, first
-violation times and guard counts are tracked by the compiled loop at every step, and the
-maxima and the windowed RMS come from its online accumulators, so thinning changes none of
-the table's numbers.
+violation times and guard counts are tracked by the compiled loop at every step and every
+step is recorded (``record_every = 1``, so a minimum reached in the last steps before a stop
+is in the table), and the maxima and the windowed RMS come from its online accumulators, so
+thinning the stored series changes none of the table's numbers.
 
 Examples
 --------
@@ -67,11 +68,15 @@ def run_scenarios(quick: bool = False) -> list[tuple[str, Scenario]]:
     base = load(SCENARIO)
     out = []
     for run in base.study["runs"]:
+        # every step recorded: the table's minima (margins) are read from the loop's running
+        # minima at the last recorded sample, so with a stride the steps between the last
+        # sample and a stop would be missed (issue 15: 0.0099 at record_every = 5 against
+        # 0.0040 over every step for the printed law's e3)
         over: dict[str, Any] = {"controller.variant": run["variant"],
-                                "controller.ppc": bool(run["ppc"])}
+                                "controller.ppc": bool(run["ppc"]),
+                                "simulation.record_every": 1}
         if quick:
-            over.update({"simulation.t_final": QUICK_T_FINAL, "simulation.dt": QUICK_DT,
-                         "simulation.record_every": 1})
+            over.update({"simulation.t_final": QUICK_T_FINAL, "simulation.dt": QUICK_DT})
         sc = base.with_(**over)
         if sc.controller.scheme != run["scheme"]:
             raise ValueError(f"study.runs: scheme {run['scheme']!r} does not match its "
