@@ -155,8 +155,13 @@ MUTANTS: list[tuple[str, str, str, str]] = [
      "P2: e_j = y_j − y_jd sign"),
 ]
 
+#: the fast (default-suite) tests run against every mutant: the defining-equation tests, the
+#: block tests, the law tests at other orders (P2's steps 2..n-1 need n >= 3, which the
+#: shipped mimo3 scenario, n = 2, does not exercise), the plants and the pinned studies
 FAST_TESTS = ["tests/test_equations_p1.py", "tests/test_equations_p2.py", "tests/blocks",
-              "tests/test_plants.py", "tests/test_pinned_studies.py"]
+              "tests/test_liu2016_law.py", "tests/test_actuators.py",
+              "tests/test_approximators.py", "tests/test_liu2016_rbf.py", "tests/test_plants.py",
+              "tests/test_pinned_studies.py"]
 
 #: files whose mutants run the P2 equation tests first (a kill then costs one P2 compile);
 #: the same set of tests runs for every mutant, only the order differs (``-x`` stops early)
@@ -167,6 +172,8 @@ P2_FILES = ("blocks/controller_liu2016.py", "loops/liu2016.py", "blocks/performa
 def tests_for(rel: str) -> list[str]:
     """:data:`FAST_TESTS`, the ones most likely to kill a mutant of ``rel`` first."""
     first = []
+    if rel == "blocks/controller_liu2016.py":
+        first.append("tests/test_liu2016_law.py")
     if rel in P2_FILES:
         first.append("tests/test_equations_p2.py")
     if rel in ("blocks/actuator_chain.py", "blocks/hysteresis.py", "blocks/rbf.py",
