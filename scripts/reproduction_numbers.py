@@ -21,7 +21,10 @@ What it stores (every run through the studies' own functions, ``dynsurf.studies`
 * ``p2_printed_dt``: the same minimum (every step) and the stop time at dt = 5e-5, 1e-4, 2e-4;
 * ``p2_table``: every row of the P2 study table as ``dynsurf reproduce liu2016`` computes it
   (``studies.liu2016.subsystem_rows``: status, first violation, min margins and their time,
-  max|v|, max|u|, max|v| after 1 s, RMS e over the last 5 s, guard steps).
+  max|v|, max|u|, max|v| after 1 s, RMS e over the last 5 s, guard steps);
+* ``p2_dt_check``: the same table at dt = 5e-5 against the study's dt: whether the statuses
+  agree, the largest difference of the first-violation, stop and min-margin times, and of
+  the min margins (relative; without the printed law's e3, which is not converged).
 
 The file has a header (command, dynsurf version, source hash, date) like the pinned data.
 """
@@ -177,6 +180,35 @@ def p2_table() -> dict[str, Any]:
     return out
 
 
+def p2_dt_check(ref_dt: float = 5e-5) -> dict[str, Any]:
+    """The P2 table at ``ref_dt`` against the study's dt: largest differences (every step)."""
+    from dynsurf.engine.simulate import simulate
+    from dynsurf.studies import liu2016 as m
+
+    plan = m.run_scenarios(False)
+    times, margins, status_same = [], [], True
+    for scheme, sc in plan:
+        rows = {}
+        for dt in (sc.simulation.dt, ref_dt):
+            s = sc.with_(**{"simulation.dt": dt})
+            rows[dt] = m.subsystem_rows(scheme, s, simulate(s, on_failure="ignore"))
+        for a, b in zip(rows[sc.simulation.dt], rows[ref_dt], strict=True):
+            key = f"{scheme}|{a['subsystem']}"
+            status_same &= a["status"] == b["status"]
+            for f in ("t_first_violation", "t_end", "t_min_margin"):
+                if (a[f] is None) != (b[f] is None):
+                    status_same = False
+                elif a[f] is not None:
+                    times.append((abs(a[f] - b[f]), key, f))
+            if key != "liu2016|3":  # the printed law's e3 at its blow-up: not converged
+                margins.append((abs(a["min_margin"] - b["min_margin"]) / abs(b["min_margin"]),
+                                key))
+    t, m_ = max(times), max(margins)
+    return {"ref_dt": ref_dt, "statuses_agree": status_same, "max_time_diff_s": t[0],
+            "max_time_diff_at": f"{t[1]} {t[2]}", "max_rel_margin_diff": m_[0],
+            "max_rel_margin_diff_at": m_[1]}
+
+
 def header() -> dict[str, Any]:
     import dynsurf
     from dynsurf._numba_cache import source_hash
@@ -188,7 +220,8 @@ def header() -> dict[str, Any]:
             "source_hash": source_hash(), "date": datetime.date.today().isoformat()}
 
 
-SECTIONS = ("p1_grid", "p1_runs", "p2_printed_margin", "p2_printed_dt", "p2_table")
+SECTIONS = ("p1_grid", "p1_runs", "p2_printed_margin", "p2_printed_dt", "p2_table",
+            "p2_dt_check")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -209,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
         data["p2_printed_dt"] = p2_printed_dt()
     if "p2_table" in names:
         data["p2_table"] = p2_table()
+    if "p2_dt_check" in names:
+        data["p2_dt_check"] = p2_dt_check()
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n", encoding="utf-8")
     print(f"wrote {OUT.relative_to(ROOT)}")
