@@ -24,7 +24,9 @@ What it stores (every run through the studies' own functions, ``dynsurf.studies`
   max|v|, max|u|, max|v| after 1 s, RMS e over the last 5 s, guard steps);
 * ``p2_dt_check``: the same table at dt = 5e-5 against the study's dt: whether the statuses
   agree, the largest difference of the first-violation, stop and min-margin times, and of
-  the min margins (relative; without the printed law's e3, which is not converged).
+  the min margins (relative; without the printed law's e3, which is not converged);
+* ``p2_extra``: max|e_j| after 2 s of the corrected law, and the number of excursions of e3
+  out of its bound and the time outside of the corrected law without PPC (every step).
 
 The file has a header (command, dynsurf version, source hash, date) like the pinned data.
 """
@@ -209,6 +211,27 @@ def p2_dt_check(ref_dt: float = 5e-5) -> dict[str, Any]:
             "max_rel_margin_diff_at": m_[1]}
 
 
+def p2_extra() -> dict[str, Any]:
+    """Figures of the P2 prose: |e_j| after 2 s (corrected), e3's excursions without PPC."""
+    import numpy as np
+
+    from dynsurf.engine.simulate import simulate
+    from dynsurf.studies import liu2016 as m
+
+    plan = dict(m.run_scenarios(False))
+    res = simulate(plan["liu2016-corrected"], on_failure="ignore")
+    late = res.t >= 2.0
+    out: dict[str, Any] = {"corrected_max_abs_e_after_2s": [
+        float(np.max(np.abs(res[f"e{j}"][late]))) for j in (1, 2, 3)]}
+    res = simulate(plan["liu2016-corrected-noppc"], on_failure="ignore")
+    outside = res["margin3"] < 0.0  # every step is recorded (record_every = 1)
+    starts = int(np.count_nonzero(outside[1:] & ~outside[:-1]) + int(outside[0]))
+    dt = float(res.t[1] - res.t[0])
+    out["corrected_noppc_e3_excursions"] = starts
+    out["corrected_noppc_e3_time_outside_s"] = float(np.count_nonzero(outside)) * dt
+    return out
+
+
 def header() -> dict[str, Any]:
     import dynsurf
     from dynsurf._numba_cache import source_hash
@@ -221,7 +244,7 @@ def header() -> dict[str, Any]:
 
 
 SECTIONS = ("p1_grid", "p1_runs", "p2_printed_margin", "p2_printed_dt", "p2_table",
-            "p2_dt_check")
+            "p2_dt_check", "p2_extra")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -242,6 +265,8 @@ def main(argv: list[str] | None = None) -> int:
         data["p2_printed_dt"] = p2_printed_dt()
     if "p2_table" in names:
         data["p2_table"] = p2_table()
+    if "p2_extra" in names:
+        data["p2_extra"] = p2_extra()
     if "p2_dt_check" in names:
         data["p2_dt_check"] = p2_dt_check()
     OUT.parent.mkdir(parents=True, exist_ok=True)
