@@ -22,7 +22,8 @@ The marker is ``num:SOURCE:EXPR;OP;OP…`` (no ``|``: it would split a markdown 
   ``date`` keeps the date part of ``YYYY-MM-DD hh:mm:ss``; ``load`` writes a
   ``[1-min, 5-min, 15-min]`` load average as ``0.96``; ``le:X`` / ``ge:X`` write ``met`` when
   the value is at most / at least the target ``X``, else ``missed by N %``; ``or:TEXT``
-  writes ``TEXT`` for a missing value (JSON ``null``). A string value is written as is, and
+  writes ``TEXT`` for a missing value (JSON ``null``); ``join`` writes a list as ``a; b`` (an
+  empty list counts as missing). A string value is written as is, and
   once a value has been formatted the operations after it are not applied.
 
 Run ``python scripts/docs_numbers.py`` to rewrite every marked figure in :data:`FILES` from
@@ -166,6 +167,8 @@ def evaluate(key: str, cache: dict[str, Any] | None = None) -> str:
     for op in (o.strip() for o in ops):
         if op.startswith("or:"):  # the text for a missing value (JSON null)
             v = op[3:] if v is None else v
+        elif op == "join":  # a list as "a; b"; an empty list counts as missing
+            v = "; ".join(str(x) for x in v) if v else None
         elif v is not None and not (isinstance(v, str) and done):
             v = apply_op(v, op)
         done = isinstance(v, str)

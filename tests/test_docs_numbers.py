@@ -79,11 +79,14 @@ def test_operations():
 
 def test_missing_values_and_strings(monkeypatch, tmp_path):
     src = tmp_path / "s.json"
-    src.write_text(json.dumps({"t": None, "u": 0.4351, "d": "2026-12-15 22:48:17"}))
+    src.write_text(json.dumps({"t": None, "u": 0.4351, "d": "2026-12-15 22:48:17",
+                               "e": [], "l": ["a", "b"]}))
     monkeypatch.setitem(dn.SOURCES, "t", str(src))
     assert dn.evaluate("t:t;or:none;.3f") == "none"
     assert dn.evaluate("t:u;or:none;.3f") == "0.435"
     assert dn.evaluate("t:d;date") == "2026-12-15"
+    assert dn.evaluate("t:e;join;or:none") == "none"
+    assert dn.evaluate("t:l;join;or:none") == "a; b"
 
 
 def test_stale_and_broken_markers_are_reported(monkeypatch, tmp_path):
