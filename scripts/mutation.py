@@ -320,6 +320,8 @@ def main() -> int:
     ap.add_argument("--worktree", action="store_true",
                     help="mutate a copy of the working tree (uncommitted edits included) "
                          "instead of the committed tree (HEAD)")
+    ap.add_argument("--baseline-only", action="store_true",
+                    help="only run the fast tests on the unmutated snapshot")
     ap.add_argument("--no-baseline", action="store_true",
                     help="skip the run of the fast tests on the unmutated copy")
     ap.add_argument("--timeout", type=float, default=900.0, help="per mutant, seconds")
@@ -348,6 +350,8 @@ def main() -> int:
             if b != "pass":
                 print("the fast tests do not pass on the unmutated tree: kills mean nothing")
                 return 2
+            if a.baseline_only:
+                return 0
         res = run(idx, a.timeout, snapshot, a.json)
     killed = sum(1 for _, o, _ in res if o == "killed")
     print(f"killed {killed} of {len(res)} mutants")
