@@ -1,4 +1,4 @@
-"""dynsurf.tuning.calibrate: synthetic recovery, spec validation, the rounding-interval rule."""
+"""dynsurf.tuning.calibration: synthetic recovery, spec validation, the rounding-interval rule."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 
 import dynsurf as ds
 from dynsurf.scenarios.loader import load, with_overrides
-from dynsurf.tuning.calibrate import (
+from dynsurf.tuning.calibration import (
     CalEvaluator,
     CalibrationError,
     calibrate,
@@ -91,11 +91,11 @@ def test_synthetic_recovery(tmp_path: Path) -> None:
 
 def test_truth_scores_zero_every_target_inside() -> None:
     L = load_calibration(_spec())
-    ev = CalEvaluator(L, [], L.spec.optimizer, fixed=TRUTH, workers=2)
+    ev = CalEvaluator(L, [], L.spec.optimizer, fixed=TRUTH)
     call = ev(np.zeros((1, 0)), "check")
     assert call.scores.objective[0] == 0.0
     assert (ev.details[0].res == 0.0).all()
-    off = CalEvaluator(L, [], L.spec.optimizer, fixed={"plant.params.m": 0.3}, workers=2)
+    off = CalEvaluator(L, [], L.spec.optimizer, fixed={"plant.params.m": 0.3})
     assert off(np.zeros((1, 0)), "check").scores.objective[0] > 1e-3
 
 
@@ -182,7 +182,7 @@ def test_variant_chosen_per_candidate_and_multiple_of() -> None:
                        for m in METRICS]
     L = load_calibration(spec)
     assert len(L.runs) == 2 and len(L.combos) == 2
-    ev = CalEvaluator(L, [], L.spec.optimizer, fixed=TRUTH, workers=2)
+    ev = CalEvaluator(L, [], L.spec.optimizer, fixed=TRUTH)
     call = ev(np.zeros((1, 0)), "check")
     assert call.scores.objective[0] == 0.0 and ev.details[0].combo[0] == 1
     # a snapped parameter stays on its grid and inside its bounds

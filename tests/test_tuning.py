@@ -140,14 +140,14 @@ def test_kill_and_resume(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", _CHILD, str(spec), str(out)], env=env)
     try:
         t0 = time.monotonic()
-        while not (out / "evals" / "call-00001.parquet").exists():
+        while not (out / "runs" / "chunk-00001.parquet").exists():
             assert proc.poll() is None, "child ended before its second generation"
             assert time.monotonic() - t0 < 90, "no stored generation after 90 s"
             time.sleep(0.01)
         os.kill(proc.pid, signal.SIGKILL)
     finally:
         proc.wait()
-    stored = len(list((out / "evals").glob("call-*.parquet")))
+    stored = len(list((out / "runs").glob("chunk-*.parquet")))
     assert stored < len(full.history)
     res = tune(spec, out, workers=1, plots=False)
     assert res.runs_replayed > 0

@@ -26,7 +26,7 @@ from dynsurf.scenarios.loader import (  # noqa: E402
     with_overrides,
 )
 from dynsurf.scenarios.schema import Scenario  # noqa: E402
-from dynsurf.tuning import tune  # noqa: E402
+from dynsurf.tuning import calibrate, tune  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -38,5 +38,5 @@ def scenario(name: str) -> Scenario:
 
 __all__ = ["BatchResult", "Controller", "FunctionPlant", "PlantSimulator", "PythonPlant",
            "Result", "Scenario", "ScenarioError", "SimulationStopped", "Status",
-           "builtin_names", "controller", "from_dict", "load", "monte_carlo", "plant",
+           "builtin_names", "calibrate", "controller", "from_dict", "load", "monte_carlo", "plant",
            "scenario", "simulate", "simulate_batch", "tune", "with_overrides"]

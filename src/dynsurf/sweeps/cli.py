@@ -105,7 +105,12 @@ def _not_ok(out: Path) -> dict[str, int]:
     return kinds
 
 
-def _summary_command(args: argparse.Namespace) -> int:
+def summary_command(args: argparse.Namespace) -> int:
+    """Print ``--summary DIR`` (``args.summary``, ``args.metric``) and write its figures.
+
+    Shared by ``dynsurf sweep``, ``dynsurf tune`` and ``dynsurf calibrate`` (their results
+    directories are sweep stores).  Exit 0, or 4 when unreadable chunk files were skipped.
+    """
     from dynsurf.sweeps.summary import summarize
 
     if args.spec:
@@ -132,7 +137,7 @@ def run_sweep_command(args: argparse.Namespace) -> int:
     out_hint = args.out or "the results directory"
     try:
         if args.summary:
-            return _summary_command(args)
+            return summary_command(args)
         if not args.spec:
             raise SweepError("give a sweep file (or --summary DIR)")
         if args.retries < 0:

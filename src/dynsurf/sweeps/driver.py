@@ -140,10 +140,13 @@ def default_out(loaded: LoadedSpec) -> Path:
     return Path("out") / "sweeps" / loaded.name
 
 
-def _warm_up(loaded: LoadedSpec) -> None:
-    """Compile (or load from numba's cache) once here, before workers start in parallel."""
-    sim = loaded.base.simulation
-    tiny = with_overrides(loaded.base, {"simulation.t_final": 4 * sim.dt,
+def warm_up(base: Any) -> None:
+    """Compile (or load from numba's cache) once here, before workers start in parallel.
+
+    ``base`` is the scenario (``Scenario``) whose kernel the workers will run.
+    """
+    sim = base.simulation
+    tiny = with_overrides(base, {"simulation.t_final": 4 * sim.dt,
                                         "simulation.timing": "continuous",
                                         "simulation.record_every": 1})
     ex._run_chunk([tiny], False, [])
@@ -215,7 +218,7 @@ def run_sweep(spec: str | Path | LoadedSpec, out: str | Path | None = None, *,
     with guard, Store(out_dir) as store:
         store.open(plan)
         done = store.finished(plan)
-        report.codes = _check_code(store, plan, done, allow_code_change)
+        report.codes = check_code(store, plan, done, allow_code_change)
         report.skipped = len(done)
         todo = [k for k in range(plan.n_chunks) if k not in done]
         runs_done = sum(len(plan.chunk_runs(k)) for k in done)
@@ -230,7 +233,7 @@ def run_sweep(spec: str | Path | LoadedSpec, out: str | Path | None = None, *,
                 _foreign_code(store, plan, report, k, code, res.get("pid"), allow_code_change)
             if res.get("series") is not None:
                 store.write_series(k, res["series"])
-            _tag_chunks(store, code)
+            tag_chunks(store, code)
             store.write_chunk(plan, k, res["columns"])
             report.computed += 1
             for s, c in zip(res["columns"]["status"], res["columns"]["status_code"],
@@ -258,7 +261,7 @@ def run_sweep(spec: str | Path | LoadedSpec, out: str | Path | None = None, *,
                     report.failed = ex.run_serial(tasks, on_result)
                 else:
                     if n_workers > 1:
-                        _warm_up(loaded)
+                        warm_up(loaded.base)
                     report.failed = ex.run_local(tasks, on_result, workers=n_workers,
                                                  retries=retries)
         finally:
@@ -272,7 +275,7 @@ def _write_manifest(store: Store, man: dict[str, Any]) -> None:
     store.manifest.update({k: man[k] for k in ("code", "codes")})
 
 
-def _check_code(store: Store, plan: Plan, done: set[int], allow: bool) -> list[str]:
+def check_code(store: Store, plan: Plan, done: set[int], allow: bool) -> list[str]:
     """The code identities of the stored rows, after this run; refuse a silent mix.
 
     Raises
@@ -316,7 +319,7 @@ def _foreign_code(store: Store, plan: Plan, report: SweepReport, k: int, code: s
         _write_manifest(store, man)
 
 
-def _tag_chunks(store: Store, code: str) -> None:
+def tag_chunks(store: Store, code: str) -> None:
     """Make the next chunk file name ``code`` in its Parquet metadata (:data:`CODE_KEY`)."""
     schema = store._schema  # noqa: SLF001 - the store's schema carries the file metadata
     meta = dict(schema.metadata or {})

@@ -280,9 +280,118 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
     stop_processes(procs)
 
 
+class LocalPool:
+    """A pool of ``workers`` local processes (spawned, not forked) kept across :meth:`run` calls.
+
+    :func:`run_local` opens one for a single batch of chunks; a caller with several batches
+    (each generation of ``dynsurf tune``) keeps one open, so the workers start (and load the
+    compiled kernels) once.  A pool broken by a dying worker is replaced within :meth:`run`.
+    """
+
+    def __init__(self, workers: int, retries: int = 3) -> None:
+        self.workers = max(1, workers)
+        self.retries = retries
+        self.threads = max(1, (os.cpu_count() or 1) // self.workers)
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _get(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_init_worker, initargs=(self.threads, os.getpid()))
+        return self._pool
+
+    def run(self, tasks: Iterable[ChunkTask], on_result: OnResult) -> list[Failure]:
+        """Compute chunks; resubmit those of a dead worker up to ``retries`` times each.
+
+        At most ``2 * workers`` chunks are in flight (``tasks`` is consumed as they are
+        submitted).  Whatever leaves this method early (an exception, Ctrl-C, ``SIGTERM``
+        turned into an exception) terminates the workers first.
+        """
+        queue = _Tasks(tasks)
+        attempts: dict[int, int] = {}
+        failures: list[Failure] = []
+        window = 2 * self.workers
+        retries = self.retries
+        while queue:
+            pool = self._get()
+            inflight: dict[Any, ChunkTask] = {}
+            try:
+                broken = False
+                while (queue or inflight) and not broken:
+                    while queue and len(inflight) < window:
+                        t = queue.popleft()
+                        try:
+                            inflight[pool.submit(run_chunk_task, t)] = t
+                        except BrokenProcessPool:  # a worker died while we were submitting
+                            queue.appendleft(t)
+                            broken = True
+                            break
+                    if broken:
+                        break
+                    done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+                    for f in done:
+                        try:
+                            out = f.result()
+                        except BrokenProcessPool:
+                            broken = True
+                            continue
+                        except Exception as err:  # noqa: BLE001 - retried, then reported
+                            t = inflight.pop(f)
+                            attempts[t.index] = attempts.get(t.index, 0) + 1
+                            if attempts[t.index] <= retries:
+                                queue.appendleft(t)
+                            else:
+                                failures.append(Failure(t.index, _one_line(err)))
+                            continue
+                        inflight.pop(f)
+                        on_result(out)
+                if broken:
+                    lost = []
+                    for f, t in inflight.items():
+                        if f.done() and not f.cancelled() and f.exception() is None:
+                            on_result(f.result())  # finished before the pool broke
+                        else:
+                            lost.append(t)
+                    for t in sorted(lost, key=lambda t: t.index, reverse=True):
+                        attempts[t.index] = attempts.get(t.index, 0) + 1
+                        if attempts[t.index] <= retries:
+                            queue.appendleft(t)
+                        else:
+                            failures.append(Failure(t.index, f"worker process died "
+                                                    f"{attempts[t.index]} times"))
+            except BaseException:
+                self.terminate()
+                raise
+            if broken:
+                self.close()
+        return failures
+
+    def close(self) -> None:
+        """Let the workers finish and stop them (a later :meth:`run` starts new ones)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def terminate(self) -> None:
+        """Stop the workers now, whatever they compute."""
+        if self._pool is not None:
+            _stop_pool(self._pool)
+            self._pool = None
+
+    def __enter__(self) -> LocalPool:
+        return self
+
+    def __exit__(self, exc_type: Any, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.terminate()
+
+
 def run_local(tasks: Iterable[ChunkTask], on_result: OnResult, *, workers: int,
               retries: int = 3) -> list[Failure]:
-    """Compute chunks in a pool of ``workers`` processes (spawned, not forked).
+    """Compute chunks in a pool of ``workers`` processes (a :class:`LocalPool`), then stop it.
 
     A pool broken by a dying worker is replaced; the chunks that were in flight are
     resubmitted up to ``retries`` times each.  At most ``2 * workers`` chunks are in flight
@@ -291,66 +400,8 @@ def run_local(tasks: Iterable[ChunkTask], on_result: OnResult, *, workers: int,
     and they die with this process even when it is killed
     (:func:`~dynsurf.studies.common.die_with_parent`).
     """
-    workers = max(1, workers)
-    threads = max(1, (os.cpu_count() or 1) // workers)
-    ctx = multiprocessing.get_context("spawn")
-    queue = _Tasks(tasks)
-    attempts: dict[int, int] = {}
-    failures: list[Failure] = []
-    window = 2 * workers
-    while queue:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                   initializer=_init_worker, initargs=(threads, os.getpid()))
-        inflight: dict[Any, ChunkTask] = {}
-        try:
-            broken = False
-            while (queue or inflight) and not broken:
-                while queue and len(inflight) < window:
-                    t = queue.popleft()
-                    try:
-                        inflight[pool.submit(run_chunk_task, t)] = t
-                    except BrokenProcessPool:  # a worker died while we were submitting
-                        queue.appendleft(t)
-                        broken = True
-                        break
-                if broken:
-                    break
-                done, _ = wait(inflight, return_when=FIRST_COMPLETED)
-                for f in done:
-                    try:
-                        out = f.result()
-                    except BrokenProcessPool:
-                        broken = True
-                        continue
-                    except Exception as err:  # noqa: BLE001 - retried, then reported
-                        t = inflight.pop(f)
-                        attempts[t.index] = attempts.get(t.index, 0) + 1
-                        if attempts[t.index] <= retries:
-                            queue.appendleft(t)
-                        else:
-                            failures.append(Failure(t.index, _one_line(err)))
-                        continue
-                    inflight.pop(f)
-                    on_result(out)
-            if broken:
-                lost = []
-                for f, t in inflight.items():
-                    if f.done() and not f.cancelled() and f.exception() is None:
-                        on_result(f.result())  # finished before the pool broke
-                    else:
-                        lost.append(t)
-                for t in sorted(lost, key=lambda t: t.index, reverse=True):
-                    attempts[t.index] = attempts.get(t.index, 0) + 1
-                    if attempts[t.index] <= retries:
-                        queue.appendleft(t)
-                    else:
-                        failures.append(Failure(t.index, f"worker process died "
-                                                f"{attempts[t.index]} times"))
-        except BaseException:
-            _stop_pool(pool)
-            raise
-        pool.shutdown(wait=True, cancel_futures=True)
-    return failures
+    with LocalPool(workers, retries) as pool:
+        return pool.run(tasks, on_result)
 
 
 def _distributed() -> Any:
@@ -415,3 +466,94 @@ def run_dask(tasks: Iterable[ChunkTask], on_result: OnResult, *, scheduler: Any,
         if own:
             client.close()
     return failures
+
+
+class Executor:
+    """Where chunks run, kept open across several :meth:`run` calls.
+
+    For a caller that computes its chunks in batches, each depending on the last (the
+    generations of ``dynsurf tune``): the local pool's workers and the Dask client are made
+    once.  ``scheduler`` (an address or a ``distributed.Client``) sends chunks to a Dask
+    cluster; else ``workers`` local processes (:class:`LocalPool`), or, with ``workers = 0``,
+    this process (:func:`run_serial`; ``threads`` kernel threads, default numba's count).
+
+    Raises
+    ------
+    SweepError
+        ``workers < 0``, Dask not installed, or the scheduler cannot be reached (one line).
+    """
+
+    def __init__(self, workers: int = 0, scheduler: Any = None, *, retries: int = 3,
+                 threads: int | None = None) -> None:
+        if workers < 0:
+            raise SweepError(f"workers must be ≥ 0 (got {workers})")
+        self.retries, self.threads = retries, threads
+        self._pool: LocalPool | None = None
+        self._client: Any = None
+        self._own = False
+        if scheduler is not None:
+            distributed = _distributed()
+            self._own = not isinstance(scheduler, distributed.Client)
+            try:
+                self._client = (distributed.Client(scheduler, timeout="30s") if self._own
+                                else scheduler)
+            except (OSError, ValueError, TypeError) as err:
+                why = " ".join(str(err).split()) or type(err).__name__
+                raise SweepError(f"--scheduler {scheduler}: cannot connect ({why}); expected "
+                                 f"an address such as tcp://10.0.0.1:8786") from None
+            self.kind = "dask"
+        elif workers > 0:
+            self._pool = LocalPool(workers, retries)
+            self.kind = "local"
+        else:
+            self.kind = "serial"
+
+    @property
+    def slots(self) -> int:
+        """Chunks that run at once (processes, or Dask worker threads; 1 in this process)."""
+        if self._pool is not None:
+            return self._pool.workers
+        if self._client is not None:
+            try:
+                return max(1, sum(int(v) for v in self._client.nthreads().values()))
+            except Exception:  # noqa: BLE001 - a client without nthreads()
+                return 1
+        return 1
+
+    def run(self, tasks: Iterable[ChunkTask], on_result: OnResult, *,
+            key: str = "dynsurf") -> list[Failure]:
+        """Compute ``tasks``, handing each chunk's columns to ``on_result`` as it lands.
+
+        ``key`` prefixes the Dask task keys (make it unique per results directory).
+        """
+        if self._client is not None:
+            return run_dask(tasks, on_result, scheduler=self._client, key=key,
+                            retries=self.retries)
+        if self._pool is not None:
+            return self._pool.run(tasks, on_result)
+        if self.threads is None:
+            return run_serial(tasks, on_result)
+        import numba
+
+        before = numba.get_num_threads()
+        _set_threads(self.threads)
+        try:
+            return run_serial(tasks, on_result)
+        finally:
+            numba.set_num_threads(before)
+
+    def close(self) -> None:
+        """Stop the local workers; close the Dask client if this executor made it."""
+        if self._pool is not None:
+            self._pool.close()
+        if self._client is not None and self._own:
+            self._client.close()
+        self._client = None
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, exc_type: Any, *exc: object) -> None:
+        if exc_type is not None and self._pool is not None:
+            self._pool.terminate()
+        self.close()

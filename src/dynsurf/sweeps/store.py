@@ -123,6 +123,18 @@ def signal_columns(signals: list[str]) -> list[str]:
     return [f"{s}.{st}" for s in signals for st in SIGNAL_STATS]
 
 
+def _describe(plan: Any) -> dict[str, Any]:
+    """The manifest fields a sweep's plan gives (see :meth:`Store.open`)."""
+    loaded = plan.loaded
+    spec = loaded.spec
+    return {"name": loaded.name, "spec_file": loaded.src, "mode": spec.mode,
+            "grid_paths": [a.path for a in spec.grid],
+            "param_paths": [p.path for p in spec.params],
+            "param_kinds": param_kinds(plan.columns), "metrics": loaded.metrics,
+            "signals": list(spec.signals), "series": spec.series,
+            "base": loaded.base.scenario.name, "spec_text": loaded.text}
+
+
 class Store:
     """One sweep's results directory, opened for writing by one driver at a time."""
 
@@ -136,8 +148,12 @@ class Store:
         self._kinds: dict[str, str] = {}
 
     # ------------------------------------------------------------------ opening
-    def open(self, plan: Any) -> None:
+    def open(self, plan: Any, describe: dict[str, Any] | None = None) -> None:
         """Create or reopen the directory for ``plan``; refuse one made by another plan.
+
+        ``describe`` replaces the manifest fields taken from a sweep's spec (:func:`describe`)
+        for a caller whose runs are not a sweep plan (``dynsurf tune``): the same keys, and
+        ``param_kinds`` since its columns may still be empty, and ``spec_text``.
 
         Raises
         ------
@@ -186,20 +202,16 @@ class Store:
                     stale.unlink(missing_ok=True)
         except OSError as err:
             raise _io(self.runs, err) from None
-        self._kinds = param_kinds(plan.columns)
-        loaded = plan.loaded
-        spec = loaded.spec
+        info = dict(describe if describe is not None else _describe(plan))
+        spec_text = info.pop("spec_text")
+        self._kinds = info["param_kinds"]
         from dynsurf import __version__
 
         self.manifest = {
-            "format": FORMAT, "name": loaded.name, "plan_hash": plan.hash,
-            "spec_file": loaded.src, "mode": spec.mode, "n_runs": plan.n_runs,
-            "n_chunks": plan.n_chunks, "chunk_size": plan.chunk_size,
-            "grid_paths": [a.path for a in spec.grid],
-            "param_paths": [p.path for p in spec.params],
-            "param_kinds": self._kinds, "metrics": loaded.metrics,
-            "signals": list(spec.signals), "series": spec.series,
-            "base": loaded.base.scenario.name, "dynsurf_version": __version__,
+            "format": FORMAT, "name": info.pop("name"), "plan_hash": plan.hash,
+            "spec_file": info.pop("spec_file"), "mode": info.pop("mode"),
+            "n_runs": plan.n_runs, "n_chunks": plan.n_chunks, "chunk_size": plan.chunk_size,
+            **info, "dynsurf_version": __version__,
             "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
         if old is not None:
@@ -207,12 +219,13 @@ class Store:
         else:  # spec first: a valid manifest implies a complete spec.toml beside it
             from dynsurf.results.result import json_text
 
-            write_text(self.dir / "spec.toml", loaded.text)
+            write_text(self.dir / "spec.toml", spec_text)
             write_text(man_path, json_text(self.manifest))
         fields = [pa.field("run_id", pa.int64()), pa.field("chunk", pa.int32())]
         fields += [pa.field(p, _pa_type(pa, self._kinds[p])) for p in plan.paths]
-        fields += [pa.field(m, pa.float64()) for m in loaded.metrics]
-        fields += [pa.field(c, pa.float64()) for c in signal_columns(spec.signals)]
+        fields += [pa.field(m, pa.float64()) for m in self.manifest["metrics"]]
+        fields += [pa.field(c, pa.float64())
+                   for c in signal_columns(self.manifest["signals"])]
         fields += [pa.field("status", pa.string()), pa.field("status_code", pa.int16()),
                    pa.field("status_time", pa.float64()),
                    pa.field("status_message", pa.string()), pa.field("wall_s", pa.float64())]

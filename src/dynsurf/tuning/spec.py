@@ -67,6 +67,11 @@ from dynsurf.scenarios.loader import (
 from dynsurf.scenarios.schema import Scenario
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+#: Largest |u| of the controller command *before* the actuator (``max_abs_v`` is after it):
+#: the ``max_abs`` of the loop's control signals (:mod:`dynsurf.tuning.evals`).
+U_CMD = "max_abs_u_cmd"
+#: The metrics an objective term, a constraint or a calibration target may name.
+METRICS: tuple[str, ...] = (*METRIC_NAMES, U_CMD)
 
 
 class TuneError(ValueError):
@@ -127,8 +132,8 @@ class Term(_Strict):
     @field_validator("metric")
     @classmethod
     def _known(cls, v: str) -> str:
-        if v not in METRIC_NAMES:
-            raise ValueError(f"unknown metric {v!r}; allowed: {', '.join(METRIC_NAMES)}")
+        if v not in METRICS:
+            raise ValueError(f"unknown metric {v!r}; allowed: {', '.join(METRICS)}")
         return v
 
 
@@ -182,9 +187,9 @@ class Constraints(_Strict):
     @model_validator(mode="after")
     def _check(self) -> Constraints:
         for key, val in (self.model_extra or {}).items():
-            if key not in METRIC_NAMES:
+            if key not in METRICS:
                 raise ValueError(f"constraints.{key}: unknown constraint; allowed: no_failure, "
-                                 f"{', '.join(METRIC_NAMES)} (metric ≤ limit in every draw)")
+                                 f"{', '.join(METRICS)} (metric ≤ limit in every draw)")
             if isinstance(val, bool) or not isinstance(val, int | float) or not math.isfinite(
                     val):
                 raise ValueError(f"constraints.{key}: limit must be a finite number "
@@ -198,7 +203,12 @@ class Constraints(_Strict):
 
 
 class Optimizer(_Strict):
-    """Differential-evolution settings (then an optional batched pattern-search polish)."""
+    """Differential-evolution settings (then an optional batched pattern-search polish).
+
+    ``restarts`` independent DE searches (each with its polish), seeds derived from ``seed``
+    (:func:`restart_seed`; the first is ``seed`` itself), the best of all kept.
+    ``chunk_size``: runs per stored chunk, i.e. per executor task (one ``simulate_batch``).
+    """
 
     popsize: Annotated[int, Field(ge=1, le=10_000)] = 15
     maxiter: Annotated[int, Field(ge=0, le=100_000)] = 50
@@ -210,6 +220,18 @@ class Optimizer(_Strict):
     polish_maxiter: Annotated[int, Field(ge=0, le=10_000)] = 40
     polish_step: Annotated[float, Field(gt=0.0, le=1.0)] = 0.05
     polish_tol: Annotated[float, Field(gt=0.0, le=1.0)] = 1e-3
+    restarts: Annotated[int, Field(ge=1, le=1000)] = 1
+    chunk_size: Annotated[int, Field(ge=1, le=1_000_000)] = 128
+
+
+def restart_seed(seed: int, restart: int) -> int:
+    """DE seed of restart ``restart`` (0-based): ``seed`` for the first, then a 32-bit
+    number drawn from ``numpy.random.SeedSequence([seed, restart])`` (independent streams)."""
+    if restart == 0:
+        return int(seed)
+    import numpy as np
+
+    return int(np.random.SeedSequence([int(seed), int(restart)]).generate_state(1)[0])
 
 
 class Validation(_Strict):
@@ -408,6 +430,13 @@ def load_tune(spec: str | Path | dict[str, Any] | TuneSpec | LoadedTune,
         except ScenarioError as err:
             raise TuneError(f"{src}: field robust.draws: no parameter {path!r} in the base "
                             f"scenario ({_inner(err)})") from None
+    if U_CMD in {t.metric for t in model.objective.terms} | set(model.constraints.limits):
+        from dynsurf.tuning.evals import control_signals
+
+        try:
+            control_signals(base)
+        except ValueError as err:
+            raise TuneError(f"{src}: field objective/constraints: {err}") from None
     if model.robust.draws:
         try:
             ov = draw_overrides(base, {k: tuple(x) for k, x in model.robust.draws.items()}, 1,

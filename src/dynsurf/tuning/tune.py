@@ -1,14 +1,16 @@
 """Robust gain tuning: differential evolution over batched closed loops, feasibility first.
 
-Every optimiser call (DE's initial population, each DE generation, each polish step) is ONE
-:func:`dynsurf.simulate_batch` of (candidates × robust draws).  Each call is stored as
-``DIR/evals/call-NNNNN.parquet`` (atomic write): a killed run replays the stored calls
-without simulating and, the optimiser being deterministic for a fixed seed, reaches the same
-answer.  See ``docs/tuning.md``.
+Every optimiser call (DE's initial population, each DE generation, each polish step) is one
+block of (candidates × robust draws) runs, computed in chunks by the sweeps' executors (this
+process, local processes or a Dask cluster) and stored in a sweep results directory
+(:mod:`dynsurf.tuning.evals`): a killed run reads the stored calls back without simulating
+and, the optimiser being deterministic for a fixed seed, reaches the same answer.
+``restarts`` repeats the search with derived seeds.  See ``docs/tuning.md``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import math
@@ -21,13 +23,19 @@ from typing import Any
 import numpy as np
 
 from dynsurf.core.atomic import write_text, write_with
-from dynsurf.engine.batch import METRIC_NAMES, draw_overrides, simulate_batch
+from dynsurf.engine.batch import draw_overrides
 from dynsurf.scenarios.loader import TAGS, get_path, scenario_dict, set_path
 from dynsurf.scenarios.schema import Scenario
-from dynsurf.tuning.spec import LoadedTune, TuneError, TuneSpec, load_tune
+from dynsurf.tuning.spec import (
+    METRICS,
+    U_CMD,
+    LoadedTune,
+    TuneError,
+    TuneSpec,
+    load_tune,
+    restart_seed,
+)
 
-FORMAT = 1
-MANIFEST = "tune.json"
 #: Fitness of an infeasible candidate: ``INFEASIBLE * (1 + violation)``, above every feasible
 #: objective (which are assumed below it), ordered by total violation.
 INFEASIBLE = 1e30
@@ -58,7 +66,7 @@ def score(spec: TuneSpec, metrics: np.ndarray, codes: np.ndarray) -> Scores:
     ended ok.  The violation adds, per draw, 1 for a failed run (``no_failure``) and, per
     metric limit, ``max(0, metric − limit) / |limit|`` (1 for a metric that is NaN).
     """
-    col = {m: i for i, m in enumerate(METRIC_NAMES)}
+    col = {m: i for i, m in enumerate(METRICS)}
     ok = codes == 0
     per_draw = np.zeros(codes.shape)
     for t in spec.objective.terms:
@@ -90,83 +98,6 @@ def score(spec: TuneSpec, metrics: np.ndarray, codes: np.ndarray) -> Scores:
     return Scores(obj, viol, feas, fit, failures)
 
 
-# ----------------------------------------------------------------------------- store
-def _pa() -> Any:
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet  # noqa: F401
-    except ImportError:
-        raise TuneError("tuning stores its evaluations with pyarrow, which is not installed: "
-                        "pip install 'dynsurf[sweep]'") from None
-    return pa
-
-
-class Store:
-    """``DIR/evals/call-NNNNN.parquet``: one file per optimiser call, written atomically."""
-
-    def __init__(self, out: Path, loaded: LoadedTune) -> None:
-        self.out = out
-        self.dir = out / "evals"
-        man = out / MANIFEST
-        h = loaded.hash
-        if man.exists():
-            try:
-                old = json.loads(man.read_text(encoding="utf-8"))
-            except (OSError, ValueError):
-                old = {}
-            if old.get("hash") not in (None, h):
-                raise TuneError(f"{out}: holds a different tuning (spec hash "
-                                f"{str(old.get('hash'))[:12]}…, this one {h[:12]}…); give "
-                                f"another --out or delete the folder")
-        write_text(man, json.dumps({"format": FORMAT, "hash": h, "name": loaded.name,
-                                    "dynsurf": _version(),
-                                    "vars": [v.path for v in loaded.spec.vars]}, indent=2))
-        if loaded.text:
-            write_text(out / "spec.toml", loaded.text)
-
-    def path(self, k: int) -> Path:
-        return self.dir / f"call-{k:05d}.parquet"
-
-    def read(self, k: int, U: np.ndarray, D: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """Stored ``(metrics, codes)`` of call ``k`` if it evaluated exactly ``U``."""
-        p = self.path(k)
-        if not p.exists():
-            return None
-        pa = _pa()
-        try:
-            tab = pa.parquet.read_table(p).to_pydict()
-        except (OSError, ValueError, pa.ArrowException):
-            return None
-        S, d = U.shape
-        if len(tab.get("cand", [])) != S * D:
-            return None
-        stored = np.array([tab[f"u{j}"] for j in range(d)], dtype=float).T.reshape(S, D, d)
-        if not np.array_equal(stored[:, 0, :], U):
-            return None
-        met = np.array([tab[m] for m in METRIC_NAMES], dtype=float).T.reshape(S, D, -1)
-        codes = np.array(tab["status_code"], dtype=np.int64).reshape(S, D)
-        return met, codes
-
-    def write(self, k: int, phase: str, U: np.ndarray, values: list[dict[str, Any]],
-              met: np.ndarray, codes: np.ndarray, status: list[str]) -> None:
-        pa = _pa()
-        S, D = codes.shape
-        cols: dict[str, Any] = {"call": [k] * (S * D), "phase": [phase] * (S * D),
-                                "cand": np.repeat(np.arange(S), D).tolist(),
-                                "draw": np.tile(np.arange(D), S).tolist()}
-        for j in range(U.shape[1]):
-            cols[f"u{j}"] = np.repeat(U[:, j], D).tolist()
-        for path in (values[0] if values else {}):
-            cols[path] = [float(v[path]) for v in values for _ in range(D)]
-        flat = met.reshape(S * D, -1)
-        for i, m in enumerate(METRIC_NAMES):
-            cols[m] = flat[:, i].tolist()
-        cols["status_code"] = codes.reshape(-1).tolist()
-        cols["status"] = status
-        table = pa.table(cols)
-        write_with(self.path(k), lambda fh: pa.parquet.write_table(table, fh))
-
-
 # ----------------------------------------------------------------------------- evaluator
 @dataclass
 class Call:
@@ -178,19 +109,56 @@ class Call:
     values: list[dict[str, Any]]
     scores: Scores
     replayed: bool
+    restart: int = 0
+
+
+def make_executor(workers: int | None = None, processes: int = 0,
+                  scheduler: Any = None) -> Any:
+    """The :class:`dynsurf.sweeps.executors.Executor` of a tune or calibration.
+
+    ``scheduler`` (a Dask address or client) wins; else ``processes`` local worker processes;
+    else this process with ``workers`` kernel threads.
+    """
+    from dynsurf.sweeps.executors import Executor
+
+    return Executor(processes, scheduler, threads=workers)
 
 
 class Evaluator:
-    """Evaluates scaled candidates as one batch per call, replaying stored calls."""
+    """Evaluates scaled candidates, one optimiser call = candidates × robust draws.
 
-    def __init__(self, loaded: LoadedTune, store: Store | None, workers: int | None,
+    The runs go through ``executor`` (the sweeps' executors) and, with ``out``, into a sweep
+    results directory (:class:`dynsurf.tuning.evals.Evaluations`): a stored call is read
+    back, not simulated.
+    """
+
+    def __init__(self, loaded: LoadedTune, executor: Any, out: Path | None = None,
                  draws: list[dict[str, Any]] | None = None) -> None:
+        from dynsurf.sweeps.store import param_kinds
+        from dynsurf.tuning.evals import Evaluations
+
         self.loaded = loaded
         self.spec = loaded.spec
-        self.store = store
-        self.workers = workers
         self.draws = draws if draws is not None else robust_draws(loaded)
+        vs = self.spec.vars
+        self.ucols = [f"u{j}" for j in range(len(vs))]
+        self.dpaths = sorted({p for d in self.draws for p in d})
+        paths = ["call", "restart", "phase", "cand", "draw", *self.ucols,
+                 *[v.path for v in vs], *self.dpaths]
+        kinds = {"call": "int", "restart": "int", "phase": "str", "cand": "int",
+                 "draw": "int", **dict.fromkeys(self.ucols, "float"),
+                 **{v.path: "int" if v.integer else "float" for v in vs},
+                 **param_kinds({p: [d[p] for d in self.draws] for p in self.dpaths})}
+        describe = {"name": loaded.name, "spec_file": loaded.src, "mode": "tune",
+                    "grid_paths": ["phase"], "param_paths": [v.path for v in vs],
+                    "base": loaded.base.scenario.name, "spec_text": loaded.text}
+        terms = {t.metric for t in self.spec.objective.terms} | set(self.spec.constraints.limits)
+        self.evals = Evaluations([loaded.base], executor, loaded.hash, paths, kinds,
+                                 ["call", *self.ucols], out=out, describe=describe,
+                                 chunk_size=self.spec.optimizer.chunk_size,
+                                 u_cmd=U_CMD in terms)
         self.calls: list[Call] = []
+        self.restart = 0
         self.simulated = 0
         self.replayed = 0
         self.sim_wall = 0.0
@@ -198,36 +166,43 @@ class Evaluator:
     def values(self, u: np.ndarray) -> dict[str, Any]:
         return {v.path: v.value(x) for v, x in zip(self.spec.vars, u, strict=True)}
 
-    def run(self, values: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """Simulate every candidate (a dict of values) on every draw: one batch."""
+    def run(self, values: list[dict[str, Any]], U: np.ndarray | None = None,
+            phase: str = "evaluate") -> tuple[np.ndarray, np.ndarray, int]:
+        """Every candidate (a dict of values) on every draw: ``(metrics, codes, replayed)``
+        with shapes ``(S, D, M)`` and ``(S, D)``."""
+        S, D = len(values), len(self.draws)
+        U = np.full((S, len(self.ucols)), math.nan) if U is None else U
+        rows: dict[str, list[Any]] = {"call": [len(self.calls)] * (S * D),
+                                      "restart": [self.restart] * (S * D),
+                                      "phase": [phase] * (S * D),
+                                      "cand": np.repeat(np.arange(S), D).tolist(),
+                                      "draw": np.tile(np.arange(D), S).tolist()}
+        for j, c in enumerate(self.ucols):
+            rows[c] = np.repeat(U[:, j], D).tolist()
+        for v in self.spec.vars:
+            rows[v.path] = [val.get(v.path, math.nan) for val in values for _ in range(D)]
+        for p in self.dpaths:
+            rows[p] = [dr.get(p, math.nan) for _ in range(S) for dr in self.draws]
         ovs = [{**dr, **val} for val in values for dr in self.draws]
         t0 = time.perf_counter()
-        br = simulate_batch(self.loaded.base, ovs, workers=self.workers, on_error="record")
+        met, codes, _status, rep = self.evals.run(rows, ovs, [0] * len(ovs))
         self.sim_wall += time.perf_counter() - t0
-        self.simulated += len(ovs)
-        S, D = len(values), len(self.draws)
-        met = np.array([[m.get(k, math.nan) for k in METRIC_NAMES] for m in br.metrics],
-                       dtype=float).reshape(S, D, -1)
-        codes = np.array([st.code for st in br.status], dtype=np.int64).reshape(S, D)
-        return met, codes, [st.name for st in br.status]
+        self.simulated += len(ovs) - rep
+        self.replayed += rep
+        return met.reshape(S, D, -1), codes.reshape(S, D), rep
 
     def __call__(self, U: np.ndarray, phase: str) -> Call:
         U = np.ascontiguousarray(np.clip(np.asarray(U, dtype=float), 0.0, 1.0))
-        k = len(self.calls)
         values = [self.values(u) for u in U]
-        got = self.store.read(k, U, len(self.draws)) if self.store is not None else None
-        if got is not None:
-            met, codes = got
-            self.replayed += met.shape[0] * met.shape[1]
-            replayed = True
-        else:
-            met, codes, status = self.run(values)
-            if self.store is not None:
-                self.store.write(k, phase, U, values, met, codes, status)
-            replayed = False
-        call = Call(k, phase, U, values, score(self.spec, met, codes), replayed)
+        met, codes, rep = self.run(values, U, phase)
+        call = Call(len(self.calls), phase, U, values, score(self.spec, met, codes),
+                    rep == codes.size, self.restart)
         self.calls.append(call)
         return call
+
+    def close(self) -> None:
+        """Release the results directory."""
+        self.evals.close()
 
 
 def robust_draws(loaded: LoadedTune, n: int | None = None,
@@ -269,9 +244,12 @@ class TuneResult:
         Tuned vs starting controller on fresh draws (``validation.json``).
     out : Path or None
     wall_s, sim_wall_s : float
-        Wall time of the call and of its ``simulate_batch`` calls.
+        Wall time of the call and of its evaluations (executor and store).
     objective_text : str
         The objective, e.g. ``mean(1*IAE)``.
+    restarts : list of dict
+        The best candidate of each restart (``restart``, ``calls``, ``values``,
+        ``objective``, ``violation``, ``feasible``).
     """
 
     values: dict[str, Any]
@@ -288,6 +266,7 @@ class TuneResult:
     wall_s: float = 0.0
     sim_wall_s: float = 0.0
     objective_text: str = ""
+    restarts: list[dict[str, Any]] = field(default_factory=list)
 
     def summary(self) -> str:
         """A few lines: status, objective, values."""
@@ -338,8 +317,8 @@ def _polish(ev: Evaluator, u0: np.ndarray, f0: float) -> None:
             step /= 2.0
 
 
-def optimise(ev: Evaluator) -> None:
-    """Differential evolution (every generation one batch), then the optional polish."""
+def _de(ev: Any, seed: int) -> None:
+    """One differential-evolution search, every generation one call of ``ev``."""
     from scipy.optimize import differential_evolution
 
     o = ev.spec.optimizer
@@ -356,11 +335,27 @@ def optimise(ev: Evaluator) -> None:
         warnings.simplefilter("ignore", UserWarning)  # 'updating' set to 'deferred'
         differential_evolution(func, [(0.0, 1.0)] * d, popsize=o.popsize, maxiter=o.maxiter,
                                tol=o.tol, mutation=o.mutation, recombination=o.recombination,
-                               seed=o.seed, polish=False, vectorized=True,
+                               seed=seed, polish=False, vectorized=True,
                                updating="deferred", init="latinhypercube")
-    if o.polish:
-        i, j = _best(ev.calls)
-        _polish(ev, ev.calls[i].U[j], float(ev.calls[i].scores.fitness[j]))
+
+
+def optimise(ev: Any) -> None:
+    """``restarts`` × (differential evolution, then the optional polish from its best).
+
+    Restart ``r`` uses the DE seed :func:`~dynsurf.tuning.spec.restart_seed` ``(seed, r)``;
+    its polish starts from the best call since the previous restart (the first restart's
+    from every call so far, e.g. a seeded one).  The answer is the best of all calls.
+    """
+    o = ev.spec.optimizer
+    first = 0
+    for r in range(int(o.restarts)):
+        ev.restart = r
+        _de(ev, restart_seed(o.seed, r))
+        if o.polish:
+            i, j = _best(ev.calls[first:])
+            c = ev.calls[first + i]
+            _polish(ev, c.U[j], float(c.scores.fitness[j]))
+        first = len(ev.calls)
 
 
 def _history(calls: list[Call]) -> list[dict[str, Any]]:
@@ -370,15 +365,29 @@ def _history(calls: list[Call]) -> list[dict[str, Any]]:
         if c.scores.fitness[j] < bf:
             bf, bo, feas = float(c.scores.fitness[j]), float(c.scores.objective[j]), \
                 bool(c.scores.feasible[j])
-        out.append({"call": c.index, "phase": c.phase, "candidates": int(c.U.shape[0]),
-                    "best_fitness": bf, "best_objective": bo, "best_feasible": feas,
+        out.append({"call": c.index, "restart": c.restart, "phase": c.phase,
+                    "candidates": int(c.U.shape[0]), "best_fitness": bf,
+                    "best_objective": bo, "best_feasible": feas,
                     "generation_best": float(c.scores.fitness[j]), "replayed": c.replayed})
+    return out
+
+
+def _restarts(calls: list[Call]) -> list[dict[str, Any]]:
+    """The best candidate of each restart."""
+    out = []
+    for r in sorted({c.restart for c in calls}):
+        mine = [c for c in calls if c.restart == r]
+        i, j = _best(mine)
+        sc = mine[i].scores
+        out.append({"restart": r, "calls": len(mine), "values": dict(mine[i].values[j]),
+                    "objective": float(sc.objective[j]), "violation": float(sc.violation[j]),
+                    "feasible": bool(sc.feasible[j])})
     return out
 
 
 # ----------------------------------------------------------------------------- public
 def tune(spec: Any, out: str | Path | None = None, workers: int | None = None, *,
-         plots: bool = True) -> TuneResult:
+         processes: int = 0, scheduler: Any = None, plots: bool = True) -> TuneResult:
     """Tune the decision variables of a spec; write the outputs to ``out``.
 
     Parameters
@@ -386,35 +395,65 @@ def tune(spec: Any, out: str | Path | None = None, workers: int | None = None, *
     spec : path, shipped name, dict, TuneSpec or LoadedTune
         The tuning spec (``docs/tuning.md``).
     out : path, optional
-        Results folder: evaluations (resumable), ``best.toml``, ``convergence.png``,
-        ``params.png``, ``validation.txt``/``.json``, ``result.json``.  Without it nothing is
-        stored and nothing can be resumed.
+        Results folder: a sweep results directory of every evaluation (resumable; ``dynsurf
+        sweep --summary OUT``), ``best.toml``, ``convergence.png``, ``params.png``,
+        ``validation.txt``/``.json``, ``result.json``.  Without it nothing is stored and
+        nothing can be resumed.
     workers : int, optional
-        Threads of each :func:`dynsurf.simulate_batch` call.
+        Kernel threads of each chunk computed in this process (default numba's count).
+    processes : int
+        Local worker processes computing the chunks (the sweeps' pool); 0: this process.
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address or client: chunks go to that cluster.
     plots : bool
         Write the two PNG figures (needs matplotlib).
 
     Returns
     -------
     TuneResult
+
+    Raises
+    ------
+    TuneError
+        A bad spec, a folder holding another tuning or rows of another code version, or
+        chunks that could not be computed (rerun to resume).
     """
+    from dynsurf.studies.common import stop_children_on_signals
+    from dynsurf.sweeps.spec import SweepError
+    from dynsurf.tuning.evals import ChunksFailed, EvalError
+
     t0 = time.perf_counter()
     loaded = load_tune(spec)
     outp = Path(out) if out is not None else None
-    store = Store(outp, loaded) if outp is not None else None
-    ev = Evaluator(loaded, store, workers)
-    optimise(ev)
-    i, j = _best(ev.calls)
-    best = ev.calls[i]
-    sc = best.scores
-    start = loaded.start_values()
-    res = TuneResult(values=dict(best.values[j]), objective=float(sc.objective[j]),
-                     violation=float(sc.violation[j]), feasible=bool(sc.feasible[j]),
-                     start=start, history=_history(ev.calls),
-                     evaluations=sum(c.U.shape[0] for c in ev.calls),
-                     runs_simulated=ev.simulated, runs_replayed=ev.replayed, out=outp,
-                     objective_text=loaded.spec.objective.describe())
-    res.validation = validate(loaded, res.values, workers)
+    guard = (stop_children_on_signals("; stored evaluations are kept, rerun the same command "
+                                      "to resume") if processes and scheduler is None
+             else contextlib.nullcontext())
+    try:
+        with guard, make_executor(workers, processes, scheduler) as exe:
+            if exe.kind == "local" and processes > 1:
+                from dynsurf.sweeps.driver import warm_up
+
+                warm_up(loaded.base)
+            ev = Evaluator(loaded, exe, outp)
+            try:
+                optimise(ev)
+            finally:
+                ev.close()
+            i, j = _best(ev.calls)
+            best = ev.calls[i]
+            sc = best.scores
+            res = TuneResult(values=dict(best.values[j]), objective=float(sc.objective[j]),
+                             violation=float(sc.violation[j]), feasible=bool(sc.feasible[j]),
+                             start=loaded.start_values(), history=_history(ev.calls),
+                             evaluations=sum(c.U.shape[0] for c in ev.calls),
+                             runs_simulated=ev.simulated, runs_replayed=ev.replayed, out=outp,
+                             objective_text=loaded.spec.objective.describe(),
+                             restarts=_restarts(ev.calls))
+            res.validation = validate(loaded, res.values, exe)
+    except ChunksFailed:
+        raise
+    except (EvalError, SweepError) as err:
+        raise TuneError(str(err)) from None
     res.sim_wall_s = ev.sim_wall
     if outp is not None:
         write_outputs(outp, loaded, res, ev.calls, plots)
@@ -424,33 +463,40 @@ def tune(spec: Any, out: str | Path | None = None, workers: int | None = None, *
 
 def evaluate(spec: Any, scenario: Scenario | None = None, values: dict[str, Any] | None = None,
              *, n: int | None = None, seed: int | None = None,
-             workers: int | None = None) -> dict[str, Any]:
+             workers: int | None = None, executor: Any = None) -> dict[str, Any]:
     """Objective, violation and feasibility of one controller on the robust draws.
 
     ``scenario`` replaces the spec's base (e.g. ``ds.load("OUT/best.toml")``); ``values``
     overrides decision variables; ``n``/``seed`` choose other draws (default: the tuning's).
+    ``executor`` (:func:`make_executor`) computes the runs; default this process with
+    ``workers`` threads.
     """
     loaded = load_tune(spec)
     if scenario is not None:
         loaded = LoadedTune(loaded.spec, loaded.src, scenario, loaded.text)
-    ev = Evaluator(loaded, None, workers, robust_draws(loaded, n, seed))
-    met, codes, _ = ev.run([dict(values or {})])
+    with contextlib.ExitStack() as stack:
+        if executor is None:
+            executor = stack.enter_context(make_executor(workers))
+        ev = Evaluator(loaded, executor, None, robust_draws(loaded, n, seed))
+        met, codes, _ = ev.run([dict(values or {})])
     s = score(loaded.spec, met, codes)
+    names = [(k, m) for k, m in enumerate(METRICS)
+             if m != U_CMD or np.isfinite(met[0, :, k]).any()]
     return {"objective": float(s.objective[0]), "violation": float(s.violation[0]),
             "feasible": bool(s.feasible[0]), "failures": int(s.failures[0]),
             "draws": int(codes.shape[1]),
             "metrics_mean": {m: float(np.nanmean(met[0, :, k])) if np.isfinite(
-                met[0, :, k]).any() else math.nan for k, m in enumerate(METRIC_NAMES)},
+                met[0, :, k]).any() else math.nan for k, m in names},
             "metrics_max": {m: float(np.nanmax(met[0, :, k])) if np.isfinite(
-                met[0, :, k]).any() else math.nan for k, m in enumerate(METRIC_NAMES)}}
+                met[0, :, k]).any() else math.nan for k, m in names}}
 
 
-def validate(loaded: LoadedTune, values: dict[str, Any], workers: int | None) -> dict[str, Any]:
+def validate(loaded: LoadedTune, values: dict[str, Any], executor: Any) -> dict[str, Any]:
     """Tuned vs starting controller on fresh draws (``validation`` seed)."""
     sp = loaded.spec
     n, seed = sp.validation_n, sp.validation_seed
-    tuned = evaluate(loaded, values=values, n=n, seed=seed, workers=workers)
-    start = evaluate(loaded, n=n, seed=seed, workers=workers)
+    tuned = evaluate(loaded, values=values, n=n, seed=seed, executor=executor)
+    start = evaluate(loaded, n=n, seed=seed, executor=executor)
     return {"objective": sp.objective.describe(), "draws": tuned["draws"], "seed": seed,
             "tuning_seed": sp.robust.seed, "values": values,
             "start_values": loaded.start_values(), "tuned": tuned, "start": start}
@@ -552,10 +598,10 @@ def _validation_text(v: dict[str, Any], res: TuneResult) -> str:
              f"{'feasible':22s}{str(s['feasible']):>14s}{str(t['feasible']):>14s}",
              f"{'violation':22s}{s['violation']:14.6g}{t['violation']:14.6g}",
              f"{'failed draws':22s}{s['failures']:14d}{t['failures']:14d}"]
-    for m in METRIC_NAMES:
+    for m in t["metrics_mean"]:
         lines.append(f"{'mean ' + m:22s}{s['metrics_mean'][m]:14.6g}"
                      f"{t['metrics_mean'][m]:14.6g}")
-    for m in METRIC_NAMES:
+    for m in t["metrics_max"]:
         lines.append(f"{'max ' + m:22s}{s['metrics_max'][m]:14.6g}{t['metrics_max'][m]:14.6g}")
     for p, x in v["values"].items():
         lines.append(f"{p:22s}{v['start_values'][p]!r:>14}{x:14.6g}")

@@ -2,8 +2,8 @@
 
 The free parameters (dotted scenario paths, bounds, linear/log) are searched with the tuning
 layer's differential evolution and batched polish (:func:`dynsurf.tuning.tune.optimise`); every
-optimiser call is ONE :func:`dynsurf.simulate_batch` of (candidates × target runs), stored as a
-resumable Parquet file (:class:`dynsurf.tuning.tune.Store`).
+optimiser call is one block of (candidates × target runs), computed by the sweeps' executors and
+stored in a sweep results directory, as a tune's (:mod:`dynsurf.tuning.evals`; resumable).
 
 Objective (``docs/calibration.md``): the weighted RMS over the targets of
 ``max(0, |ln(ours / published)| − r)``, with ``r = ln((p + h) / p)`` the relative half-width of
@@ -33,7 +33,6 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from dynsurf.core.atomic import write_text, write_with
-from dynsurf.engine.batch import METRIC_NAMES, simulate_batch
 from dynsurf.scenarios.loader import (
     TAGS,
     ScenarioError,
@@ -45,12 +44,11 @@ from dynsurf.scenarios.loader import (
     with_overrides,
 )
 from dynsurf.scenarios.schema import Scenario
-from dynsurf.tuning.spec import Optimizer, Var, _flatten
+from dynsurf.tuning.spec import METRICS, U_CMD, Optimizer, Var, _flatten
 from dynsurf.tuning.tune import (
     INFEASIBLE,
     Call,
     Scores,
-    Store,
     _best,
     _drop_none,
     _version,
@@ -63,8 +61,6 @@ __all__ = ["CalibrationError", "CalibrationResult", "CalibrationSpec", "LoadedCa
            "shipped_calibrations"]
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-#: Status code of a run whose scenario could not be built (a parameter refused).
-BUILD_FAILED = -1
 #: Objectives below this count as 0 in the stability check (a 0.1 % log residual): a move of
 #: ``threshold · max(objective, STABILITY_FLOOR)`` is flagged.
 STABILITY_FLOOR = 1e-3
@@ -123,9 +119,9 @@ class Target(_Strict):
 
     @model_validator(mode="after")
     def _check(self) -> Target:
-        if self.metric not in METRIC_NAMES:
+        if self.metric not in METRICS:
             raise ValueError(f"metric: unknown metric {self.metric!r}; allowed: "
-                             f"{', '.join(METRIC_NAMES)}")
+                             f"{', '.join(METRICS)}")
         if isinstance(self.value, str):
             try:
                 v = float(self.value)
@@ -300,7 +296,7 @@ class LoadedCalibration:
                     self.runs.append(Run(*key))
                 idx[c, j] = keys[key]
         self.index = idx
-        self.col = np.array([METRIC_NAMES.index(t.metric) for t in sp.targets])
+        self.col = np.array([METRICS.index(t.metric) for t in sp.targets])
         self.published = np.array([t.published for t in sp.targets])
         self.r = np.array([rounding_halfwidth(t.published, sp.target_decimals(t))
                            for t in sp.targets])
@@ -432,24 +428,53 @@ class Detail:
 
 
 class CalEvaluator:
-    """Scaled candidates → one batch of (candidates × target runs) per call; the interface
-    :func:`dynsurf.tuning.tune.optimise` drives (``spec.vars``, ``spec.optimizer``, ``calls``).
+    """Scaled candidates → one call of (candidates × target runs); the interface
+    :func:`dynsurf.tuning.tune.optimise` drives (``spec.vars``, ``spec.optimizer``, ``calls``,
+    ``restart``).  The runs go through ``executor`` and, with ``out``, into a sweep results
+    directory (:class:`dynsurf.tuning.evals.Evaluations`), ordered scenario by scenario so
+    that a chunk has one base.
     """
 
     def __init__(self, loaded: LoadedCalibration, params: list[Param], optimizer: Optimizer,
-                 fixed: dict[str, Any] | None = None, store: Store | None = None,
-                 workers: int | None = None, bases: list[Scenario] | None = None) -> None:
+                 fixed: dict[str, Any] | None = None, executor: Any = None,
+                 out: Path | None = None, plan_hash: str | None = None,
+                 bases: list[Scenario] | None = None) -> None:
+        from dynsurf.tuning.evals import Evaluations
+        from dynsurf.tuning.tune import make_executor
+
         self.loaded = loaded
         self.spec = SimpleNamespace(vars=params, optimizer=optimizer)
         self.params = params
         self.fixed = dict(fixed or {})
-        self.store = store
-        self.workers = workers
+        self._own = executor is None
+        self.executor = make_executor() if executor is None else executor
         self.bases = bases if bases is not None else loaded.bases
         self.calls: list[Call] = []
         self.details: list[Detail] = []
+        self.restart = 0
         self.simulated = 0
         self.replayed = 0
+        L = loaded
+        self.ucols = [f"u{j}" for j in range(len(params))]
+        self.ppaths = [p.path for p in L.spec.params]
+        paths = ["call", "restart", "phase", "cand", "run", "scenario", "scheme", "v_max",
+                 "option", *self.ucols, *self.ppaths]
+        kinds = {"call": "int", "restart": "int", "phase": "str", "cand": "int", "run": "int",
+                 "scenario": "str", "scheme": "str", "v_max": "float", "option": "int",
+                 **dict.fromkeys(self.ucols, "float"),
+                 **{p.path: "int" if p.integer else "float" for p in L.spec.params}}
+        several = len(L.spec.scenarios) > 1
+        describe = {"name": L.name, "spec_file": L.src, "mode": "calibrate",
+                    "grid_paths": ["scenario", "scheme"] if several else ["scheme"],
+                    "param_paths": [p.path for p in params], "base": L.spec.scenarios[0],
+                    "spec_text": L.text if out is not None and plan_hash == L.hash else ""}
+        uses = {t.metric for t in L.spec.targets}
+        self.evals = Evaluations(self.bases, self.executor, plan_hash or L.hash, paths, kinds,
+                                 ["call", *self.ucols], out=out, describe=describe,
+                                 chunk_size=optimizer.chunk_size, u_cmd=U_CMD in uses)
+        # execution order: scenario by scenario, then candidate, then run
+        self._by_scen = [[r for r, run in enumerate(L.runs) if run.scenario == k]
+                         for k in range(len(self.bases))]
 
     def values(self, u: np.ndarray) -> dict[str, Any]:
         return {p.path: p.value(x) for p, x in zip(self.params, u, strict=True)}
@@ -460,56 +485,64 @@ class CalEvaluator:
                 return self.loaded._scen(p)
         return list(range(len(self.bases)))
 
-    def run(self, values: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """Every candidate on every target run: one :func:`simulate_batch`."""
+    def run(self, values: list[dict[str, Any]], U: np.ndarray,
+            phase: str) -> tuple[np.ndarray, np.ndarray]:
+        """Every candidate on every target run: ``(metrics (S, R, M), codes (S, R))``."""
         L = self.loaded
-        scs: list[Scenario] = []
-        bad: list[int] = []
-        for val in values:
-            allv = {**self.fixed, **val}
-            for run in L.runs:
-                ov = {p: x for p, x in allv.items() if run.scenario in self._param_scen(p)}
-                ov.update(run.overrides(L.variants))
-                try:
-                    scs.append(with_overrides(self.bases[run.scenario], ov, src="candidate"))
-                except ScenarioError:
-                    bad.append(len(scs))
-                    scs.append(self.bases[run.scenario])
-        br = simulate_batch(None, scenarios=scs, workers=self.workers, on_error="record")
-        self.simulated += len(scs)
-        S, D = len(values), len(L.runs)
-        met = np.array([[m.get(k, math.nan) for k in METRIC_NAMES] for m in br.metrics],
-                       dtype=float)
-        codes = np.array([st.code for st in br.status], dtype=np.int64)
-        names = [st.name for st in br.status]
-        for i in bad:
-            met[i] = math.nan
-            codes[i] = BUILD_FAILED
-            names[i] = "parameter refused"
-        return met.reshape(S, D, -1), codes.reshape(S, D), names
+        S, R = len(values), len(L.runs)
+        rows: dict[str, list[Any]] = {p: [] for p in self.evals.plan.paths}
+        ovs: list[dict[str, Any]] = []
+        groups: list[int] = []
+        where: list[tuple[int, int]] = []
+        for k, runs in enumerate(self._by_scen):
+            for s, val in enumerate(values):
+                allv = {**self.fixed, **val}
+                for r in runs:
+                    run = L.runs[r]
+                    ov = {p: x for p, x in allv.items() if run.scenario in self._param_scen(p)}
+                    ov.update(run.overrides(L.variants))
+                    ovs.append(ov)
+                    groups.append(k)
+                    where.append((s, r))
+                    for key, x in (("call", len(self.calls)), ("restart", self.restart),
+                                   ("phase", phase), ("cand", s), ("run", r),
+                                   ("scenario", L.spec.scenarios[k]), ("scheme", run.scheme),
+                                   ("v_max", math.nan if run.v_max is None else run.v_max),
+                                   ("option", run.option)):
+                        rows[key].append(x)
+                    for j, c in enumerate(self.ucols):
+                        rows[c].append(float(U[s, j]))
+                    for p in self.ppaths:
+                        rows[p].append(allv.get(p, math.nan))
+        met, codes, _status, rep = self.evals.run(rows, ovs, groups)
+        self.simulated += len(ovs) - rep
+        self.replayed += rep
+        out_m = np.full((S, R, met.shape[1]), math.nan)
+        out_c = np.zeros((S, R), dtype=np.int64)
+        for i, (s, r) in enumerate(where):
+            out_m[s, r], out_c[s, r] = met[i], codes[i]
+        return out_m, out_c
 
     def score(self, met: np.ndarray, codes: np.ndarray) -> tuple[Scores, Detail]:
         return score(self.loaded, met, codes)
 
     def __call__(self, U: np.ndarray, phase: str) -> Call:
         U = np.ascontiguousarray(np.clip(np.asarray(U, dtype=float), 0.0, 1.0))
-        k = len(self.calls)
         values = [self.values(u) for u in U]
-        got = self.store.read(k, U, len(self.loaded.runs)) if self.store is not None else None
-        if got is not None:
-            met, codes = got
-            self.replayed += met.shape[0] * met.shape[1]
-            replayed = True
-        else:
-            met, codes, status = self.run(values)
-            if self.store is not None:
-                self.store.write(k, phase, U, values, met, codes, status)
-            replayed = False
+        before = self.replayed
+        met, codes = self.run(values, U, phase)
         sc, det = self.score(met, codes)
-        call = Call(k, phase, U, [{**self.fixed, **v} for v in values], sc, replayed)
+        call = Call(len(self.calls), phase, U, [{**self.fixed, **v} for v in values], sc,
+                    self.replayed - before == codes.size, self.restart)
         self.calls.append(call)
         self.details.append(det)
         return call
+
+    def close(self) -> None:
+        """Release the results directory (and the executor this evaluator made)."""
+        self.evals.close()
+        if self._own:
+            self.executor.close()
 
     def best(self) -> tuple[dict[str, Any], float, np.ndarray, np.ndarray, int]:
         """Values, objective, target values, residuals and variant combo of the best."""
@@ -679,19 +712,17 @@ def _plots(out: Path, loaded: LoadedCalibration, res: CalibrationResult) -> None
 
 
 # ----------------------------------------------------------------------------- public
-def _store(out: Path | None, loaded: LoadedCalibration, sub: str, params: list[Param],
-           extra: Any) -> Store | None:
-    if out is None:
-        return None
-    h = hashlib.sha256(json.dumps([loaded.hash, sub, extra], sort_keys=True,
-                                  default=repr).encode()).hexdigest()
-    key = SimpleNamespace(hash=h, name=f"{loaded.name}:{sub}", spec=SimpleNamespace(
-        vars=params), text=loaded.text if sub == "main" else "")
-    return Store(out if sub == "main" else out / "profiles" / sub, key)  # type: ignore[arg-type]
+def _sub_hash(loaded: LoadedCalibration, sub: str, extra: Any) -> str:
+    """Identity of the main search (``sub = "main"``: the spec's hash) or of a profile point."""
+    if sub == "main":
+        return loaded.hash
+    return hashlib.sha256(json.dumps([loaded.hash, sub, extra], sort_keys=True,
+                                     default=repr).encode()).hexdigest()
 
 
 def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = None, *,
-              plots: bool = True, profile: bool = True) -> CalibrationResult:
+              processes: int = 0, scheduler: Any = None, plots: bool = True,
+              profile: bool = True) -> CalibrationResult:
     """Fit the free parameters of a calibration spec to its published targets.
 
     Parameters
@@ -699,23 +730,63 @@ def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = No
     spec : path, shipped name, dict, CalibrationSpec or LoadedCalibration
     out : path, optional
         Results folder: ``calibrated.toml`` (and ``calibrated-<case>.toml`` per scenario),
-        ``table.txt``/``table.json``, ``profiles.png``, ``result.json``, the stored
-        evaluations (rerunning resumes).  Without it nothing is written.
+        ``table.txt``/``table.json``, ``profiles.png``, ``result.json``, and the evaluations
+        as sweep results directories (``OUT`` for the main search, ``OUT/profiles/pI-J``
+        per profile point; rerunning resumes; ``dynsurf sweep --summary OUT``).  Without it
+        nothing is written.
     workers : int, optional
-        Threads of each :func:`dynsurf.simulate_batch` call.
+        Kernel threads of each chunk computed in this process (default numba's count).
+    processes : int
+        Local worker processes computing the chunks (the sweeps' pool); 0: this process.
+    scheduler : str or distributed.Client, optional
+        A Dask scheduler address or client: chunks go to that cluster.
     plots : bool
         Write ``profiles.png``.
     profile : bool
         Run the identifiability profile (``[profile] points`` per parameter).
+
+    Raises
+    ------
+    CalibrationError
+        A bad spec, a folder holding another calibration or rows of another code version,
+        or chunks that could not be computed (rerun to resume).
     """
-    t0 = time.perf_counter()
+    from dynsurf.sweeps.spec import SweepError
+    from dynsurf.tuning.evals import ChunksFailed, EvalError
+    from dynsurf.tuning.tune import make_executor
+
     L = load_calibration(spec)
+    try:
+        with make_executor(workers, processes, scheduler) as exe:
+            if exe.kind == "local" and processes > 1:
+                from dynsurf.sweeps.driver import warm_up
+
+                warm_up(L.bases[0])
+            return _calibrate(L, out, exe, plots, profile)
+    except ChunksFailed:
+        raise
+    except (EvalError, SweepError) as err:
+        raise CalibrationError(str(err)) from None
+
+
+def _calibrate(L: LoadedCalibration, out: str | Path | None, exe: Any, plots: bool,
+               profile: bool) -> CalibrationResult:
+    t0 = time.perf_counter()
     sp = L.spec
     outp = Path(out) if out is not None else None
     params = list(sp.params)
-    ev = CalEvaluator(L, params, sp.optimizer, store=_store(outp, L, "main", params, None),
-                      workers=workers)
-    optimise(ev)
+
+    def evaluator(sub: str, ps: list[Param], opt: Optimizer, fixed: dict[str, Any],
+                  extra: Any = None) -> CalEvaluator:
+        where = None if outp is None else (outp if sub == "main" else outp / "profiles" / sub)
+        return CalEvaluator(L, ps, opt, fixed=fixed, executor=exe, out=where,
+                            plan_hash=_sub_hash(L, sub, extra))
+
+    ev = evaluator("main", params, sp.optimizer, {})
+    try:
+        optimise(ev)
+    finally:
+        ev.close()
     values, obj, ours, res_best, combo = ev.best()
     evs = [ev]
     profiles: dict[str, list[dict[str, Any]]] = {}
@@ -724,22 +795,24 @@ def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = No
         pr = sp.profile
         popt = sp.optimizer.model_copy(update={"popsize": pr.popsize, "maxiter": pr.maxiter,
                                                "polish_maxiter": pr.polish_maxiter,
-                                               "polish": pr.polish_maxiter > 0})
+                                               "polish": pr.polish_maxiter > 0,
+                                               "restarts": 1})
         for i, p in enumerate(params):
             others = [q for q in params if q is not p]
             pts = []
             for j, u in enumerate(np.linspace(0.0, 1.0, pr.points)):
                 x = p.value(float(u))
-                store = _store(outp, L, f"p{i}-{j}", others, [p.path, x])
-                pev = CalEvaluator(L, others, popt, fixed={p.path: x}, store=store,
-                                   workers=workers)
-                if others:
-                    # the optimum's other values first: the polish then starts from the better
-                    # of it and the DE's best (optimise polishes from the best stored call)
-                    pev(np.array([[q.scaled(values[q.path]) for q in others]]), "seed")
-                    optimise(pev)
-                else:
-                    pev(np.zeros((1, 0)), "profile")
+                pev = evaluator(f"p{i}-{j}", others, popt, {p.path: x}, [p.path, x])
+                try:
+                    if others:
+                        # the optimum's other values first: the polish then starts from the
+                        # better of it and the DE's best (optimise polishes from the best call)
+                        pev(np.array([[q.scaled(values[q.path]) for q in others]]), "seed")
+                        optimise(pev)
+                    else:
+                        pev(np.zeros((1, 0)), "profile")
+                finally:
+                    pev.close()
                 pv, pobj, _po, pres, _pc = pev.best()
                 evs.append(pev)
                 prof_res.append(pres)
@@ -749,7 +822,7 @@ def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = No
     # stability: the optimum at dt · factor
     fine = [with_overrides(b, {"simulation.dt": b.simulation.dt * sp.stability.dt_factor},
                            src="stability") for b in L.bases]
-    sev = CalEvaluator(L, [], sp.optimizer, fixed=values, workers=workers, bases=fine)
+    sev = CalEvaluator(L, [], sp.optimizer, fixed=values, executor=exe, bases=fine)
     sev(np.zeros((1, 0)), "stability")
     fobj = float(sev.calls[0].scores.objective[0])
     moved = not (math.isfinite(fobj) and abs(fobj - obj) <= sp.stability.threshold * max(
