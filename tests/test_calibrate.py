@@ -83,6 +83,16 @@ def test_synthetic_recovery(tmp_path: Path) -> None:
     assert set(res.profiles) == set(TRUTH)
     assert all(len(v) == 3 for v in res.profiles.values())
     assert not res.stability["moved"]
+    # the evaluations are a sweep store: --summary reads it, one group per scheme
+    from dynsurf.sweeps import read_manifest, read_results, summarize
+
+    rows = read_results(out).to_pydict()
+    n = len(rows["run_id"])
+    assert read_manifest(out)["n_runs"] == n > 0 and n % len(RUNS) == 0
+    assert set(rows["scheme"]) == {"S1", "S3"}
+    text = summarize(out, "IAE", plots=False).text
+    assert "scheme=S1" in text and "scheme=S3" in text
+    assert (out / "profiles" / "p0-0" / "sweep.json").is_file()
     # resume: the same folder replays every stored call without simulating
     again = calibrate(_spec(), out, workers=2, plots=False)
     assert again.values == res.values
@@ -191,3 +201,10 @@ def test_variant_chosen_per_candidate_and_multiple_of() -> None:
     for u in np.linspace(0.0, 1.0, 37):
         x = p.value(float(u))
         assert p.low <= x <= p.high and abs(x / 0.02 - round(x / 0.02)) < 1e-9
+
+
+def test_public_names() -> None:
+    import dynsurf.tuning.calibration as mod
+
+    assert ds.calibrate is mod.calibrate is calibrate
+    assert ds.tune.__module__ == "dynsurf.tuning.tune"

@@ -173,3 +173,115 @@ def test_shipped_spec_validates():
     lt = load_tune("chen2016-smd-s1")
     assert [v.path for v in lt.spec.vars] == ["controller.k[0]", "controller.k[1]",
                                                "controller.lambda", "controller.varpi"]
+
+
+def _small_spec(tmp_path: Path, **opt: Any) -> dict[str, Any]:
+    spec = _spec(_base(tmp_path), vars=[
+        {"path": "controller.k[0]", "low": 1.0, "high": 10.0},
+        {"path": "controller.lambda", "low": 0.2, "high": 5.0, "scale": "log"}])
+    spec["optimizer"] = {"popsize": 3, "maxiter": 2, "seed": 3, "tol": 0.0, "polish": True,
+                         "polish_maxiter": 2, "chunk_size": 7, **opt}
+    return spec
+
+
+def _fitness(res: Any) -> list[Any]:
+    return [(h["call"], h["restart"], h["phase"], h["candidates"], h["best_fitness"],
+             h["generation_best"]) for h in res.history]
+
+
+def test_executors_bit_identical_to_thread_batches(tmp_path):
+    """Serial (1 or 2 threads), a local process pool and Dask give the same tune, to the bit,
+    and a stored call's metrics equal one plain threaded simulate_batch of its runs."""
+    distributed = pytest.importorskip("distributed")
+    import numpy as np
+
+    from dynsurf.engine.batch import METRIC_NAMES
+    from dynsurf.sweeps import read_results
+    from dynsurf.tuning.tune import robust_draws
+
+    spec = _small_spec(tmp_path)
+    ref = tune(spec, tmp_path / "serial1", workers=1, plots=False)
+    runs = [tune(spec, tmp_path / "serial2", workers=2, plots=False),
+            tune(spec, tmp_path / "pool", processes=2, plots=False)]
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                                  dashboard_address=None, silence_logs=40) as cluster, \
+            distributed.Client(cluster) as client:
+        runs.append(tune(spec, tmp_path / "dask", scheduler=client, plots=False))
+    want = read_results(tmp_path / "serial1").to_pydict()
+    for name, res in zip(("serial2", "pool", "dask"), runs, strict=True):
+        assert res.values == ref.values and res.objective == ref.objective, name
+        assert _fitness(res) == _fitness(ref), name
+        assert res.validation == ref.validation, name
+        got = read_results(tmp_path / name).to_pydict()
+        for col in ("run_id", "call", "cand", "draw", *METRIC_NAMES, "status_code"):
+            assert got[col] == want[col], (name, col)
+    # the thread-batch path: the runs of call 0 in one simulate_batch on 2 threads
+    lt = load_tune(spec)
+    sel = [i for i, c in enumerate(want["call"]) if c == 0]
+    draws = robust_draws(lt)
+    ovs = [{**draws[want["draw"][i]], "controller.k[0]": want["controller.k[0]"][i],
+            "controller.lambda": want["controller.lambda"][i]} for i in sel]
+    br = ds.simulate_batch(lt.base, ovs, workers=2)
+    for m in METRIC_NAMES:
+        assert np.array_equal([r[m] for r in br.metrics], [want[m][i] for i in sel]), m
+
+
+def test_summary_of_a_tune_folder(tmp_path, capsys):
+    from dynsurf.cli import main
+    from dynsurf.sweeps import read_results
+
+    out = tmp_path / "out"
+    res = tune(_small_spec(tmp_path), out, workers=1, plots=False)
+    assert read_results(out).num_rows == res.runs_simulated
+    capsys.readouterr()
+    assert main(["tune", "--summary", str(out), "--metric", "IAE"]) == 0
+    text = capsys.readouterr().out
+    assert f"{res.runs_simulated} of {res.runs_simulated} runs finished" in text
+    assert "phase=de" in text and "phase=polish" in text
+    assert (out / "summary" / "IAE_vs_controller_k_0.png").stat().st_size > 0
+    assert main(["sweep", "--summary", str(out)]) == 0
+    assert main(["tune", "--summary", str(tmp_path / "nothing")]) == 2
+
+
+def test_u_cmd_is_the_command_before_the_saturation(tmp_path):
+    """max_abs_v (after the actuator) is capped by v_max, max_abs_u_cmd (before it) is not:
+    the same limit is met by one and violated by the other."""
+    import numpy as np
+
+    from dynsurf.scenarios.loader import with_overrides
+    from dynsurf.tuning.tune import robust_draws
+
+    d = p1_dict()
+    d["actuator"] = {"type": "saturation", "v_max": 1.0}
+    base = tmp_path / "sat.toml"
+    base.write_text(to_toml(d), encoding="utf-8")
+    vals = {"controller.k[0]": 8.0}
+    on_v = evaluate(_spec(base, constraints={"max_abs_v": 1.0}), values=vals)
+    on_u = evaluate(_spec(base, constraints={"max_abs_u_cmd": 1.0}), values=vals)
+    assert on_v["feasible"] and on_v["violation"] == 0.0
+    assert not on_u["feasible"] and on_u["violation"] > 0.0
+    assert "max_abs_u_cmd" not in on_v["metrics_max"]  # not recorded when not asked for
+    lt = load_tune(_spec(base))
+    peak = max(float(np.max(np.abs(ds.simulate(with_overrides(lt.base, {**dr, **vals}))["u"])))
+               for dr in robust_draws(lt))
+    assert on_u["metrics_max"]["max_abs_u_cmd"] == peak > 1.0
+    assert on_u["metrics_max"]["max_abs_v"] == 1.0
+
+
+def test_restarts_deterministic_best_kept_and_resumable(tmp_path):
+    from dynsurf.tuning.spec import restart_seed
+
+    spec = _small_spec(tmp_path, restarts=3, polish=False)
+    a = tune(spec, tmp_path / "a", workers=1, plots=False)
+    b = tune(spec, workers=1, plots=False)
+    assert _fitness(a) == _fitness(b) and a.values == b.values
+    assert [r["restart"] for r in a.restarts] == [0, 1, 2]
+    assert len({restart_seed(3, r) for r in range(3)}) == 3 and restart_seed(3, 0) == 3
+    assert len({tuple(r["values"].values()) for r in a.restarts}) > 1  # distinct searches
+    best = min(r["objective"] for r in a.restarts if r["feasible"])
+    assert a.objective == best
+    one = tune(_small_spec(tmp_path, polish=False), workers=1, plots=False)
+    assert one.restarts[0] == a.restarts[0]       # the first restart is the plain search
+    again = tune(spec, tmp_path / "a", workers=1, plots=False)
+    assert again.runs_simulated == 0 and again.runs_replayed == a.runs_simulated
+    assert again.values == a.values and again.restarts == a.restarts

@@ -53,6 +53,7 @@ from dynsurf.tuning.tune import (
     _drop_none,
     _version,
     optimise,
+    running,
     to_toml,
 )
 
@@ -734,12 +735,8 @@ def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = No
         as sweep results directories (``OUT`` for the main search, ``OUT/profiles/pI-J``
         per profile point; rerunning resumes; ``dynsurf sweep --summary OUT``).  Without it
         nothing is written.
-    workers : int, optional
-        Kernel threads of each chunk computed in this process (default numba's count).
-    processes : int
-        Local worker processes computing the chunks (the sweeps' pool); 0: this process.
-    scheduler : str or distributed.Client, optional
-        A Dask scheduler address or client: chunks go to that cluster.
+    workers, processes, scheduler
+        Where the chunks run, as in :func:`dynsurf.tuning.tune.tune`.
     plots : bool
         Write ``profiles.png``.
     profile : bool
@@ -751,22 +748,9 @@ def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = No
         A bad spec, a folder holding another calibration or rows of another code version,
         or chunks that could not be computed (rerun to resume).
     """
-    from dynsurf.sweeps.spec import SweepError
-    from dynsurf.tuning.evals import ChunksFailed, EvalError
-    from dynsurf.tuning.tune import make_executor
-
     L = load_calibration(spec)
-    try:
-        with make_executor(workers, processes, scheduler) as exe:
-            if exe.kind == "local" and processes > 1:
-                from dynsurf.sweeps.driver import warm_up
-
-                warm_up(L.bases[0])
-            return _calibrate(L, out, exe, plots, profile)
-    except ChunksFailed:
-        raise
-    except (EvalError, SweepError) as err:
-        raise CalibrationError(str(err)) from None
+    with running(L.bases[0], workers, processes, scheduler, CalibrationError) as exe:
+        return _calibrate(L, out, exe, plots, profile)
 
 
 def _calibrate(L: LoadedCalibration, out: str | Path | None, exe: Any, plots: bool,

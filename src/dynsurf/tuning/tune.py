@@ -16,6 +16,7 @@ import json
 import math
 import re
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -122,6 +123,35 @@ def make_executor(workers: int | None = None, processes: int = 0,
     from dynsurf.sweeps.executors import Executor
 
     return Executor(processes, scheduler, threads=workers)
+
+
+@contextlib.contextmanager
+def running(base: Scenario, workers: int | None, processes: int, scheduler: Any,
+            error: type[ValueError]) -> Iterator[Any]:
+    """The executor of a tune or calibration (:func:`make_executor`), as a sweep runs one.
+
+    Local workers are stopped on ``SIGTERM``/``SIGHUP`` and the kernels of ``base`` are
+    compiled here before they start (:func:`dynsurf.sweeps.driver.warm_up`).  A refused
+    results folder or scheduler becomes ``error`` (one line); chunks that could not be
+    computed stay :class:`~dynsurf.tuning.evals.ChunksFailed`.
+    """
+    from dynsurf.studies.common import stop_children_on_signals
+    from dynsurf.sweeps.driver import warm_up
+    from dynsurf.sweeps.spec import SweepError
+    from dynsurf.tuning.evals import ChunksFailed, EvalError
+
+    guard = (stop_children_on_signals("; stored evaluations are kept, rerun the same command "
+                                      "to resume") if processes and scheduler is None
+             else contextlib.nullcontext())
+    try:
+        with guard, make_executor(workers, processes, scheduler) as exe:
+            if exe.kind == "local" and processes > 1:
+                warm_up(base)
+            yield exe
+    except ChunksFailed:
+        raise
+    except (EvalError, SweepError) as err:
+        raise error(str(err)) from None
 
 
 class Evaluator:
@@ -418,42 +448,26 @@ def tune(spec: Any, out: str | Path | None = None, workers: int | None = None, *
         A bad spec, a folder holding another tuning or rows of another code version, or
         chunks that could not be computed (rerun to resume).
     """
-    from dynsurf.studies.common import stop_children_on_signals
-    from dynsurf.sweeps.spec import SweepError
-    from dynsurf.tuning.evals import ChunksFailed, EvalError
-
     t0 = time.perf_counter()
     loaded = load_tune(spec)
     outp = Path(out) if out is not None else None
-    guard = (stop_children_on_signals("; stored evaluations are kept, rerun the same command "
-                                      "to resume") if processes and scheduler is None
-             else contextlib.nullcontext())
-    try:
-        with guard, make_executor(workers, processes, scheduler) as exe:
-            if exe.kind == "local" and processes > 1:
-                from dynsurf.sweeps.driver import warm_up
-
-                warm_up(loaded.base)
-            ev = Evaluator(loaded, exe, outp)
-            try:
-                optimise(ev)
-            finally:
-                ev.close()
-            i, j = _best(ev.calls)
-            best = ev.calls[i]
-            sc = best.scores
-            res = TuneResult(values=dict(best.values[j]), objective=float(sc.objective[j]),
-                             violation=float(sc.violation[j]), feasible=bool(sc.feasible[j]),
-                             start=loaded.start_values(), history=_history(ev.calls),
-                             evaluations=sum(c.U.shape[0] for c in ev.calls),
-                             runs_simulated=ev.simulated, runs_replayed=ev.replayed, out=outp,
-                             objective_text=loaded.spec.objective.describe(),
-                             restarts=_restarts(ev.calls))
-            res.validation = validate(loaded, res.values, exe)
-    except ChunksFailed:
-        raise
-    except (EvalError, SweepError) as err:
-        raise TuneError(str(err)) from None
+    with running(loaded.base, workers, processes, scheduler, TuneError) as exe:
+        ev = Evaluator(loaded, exe, outp)
+        try:
+            optimise(ev)
+        finally:
+            ev.close()
+        i, j = _best(ev.calls)
+        best = ev.calls[i]
+        sc = best.scores
+        res = TuneResult(values=dict(best.values[j]), objective=float(sc.objective[j]),
+                         violation=float(sc.violation[j]), feasible=bool(sc.feasible[j]),
+                         start=loaded.start_values(), history=_history(ev.calls),
+                         evaluations=sum(c.U.shape[0] for c in ev.calls),
+                         runs_simulated=ev.simulated, runs_replayed=ev.replayed, out=outp,
+                         objective_text=loaded.spec.objective.describe(),
+                         restarts=_restarts(ev.calls))
+        res.validation = validate(loaded, res.values, exe)
     res.sim_wall_s = ev.sim_wall
     if outp is not None:
         write_outputs(outp, loaded, res, ev.calls, plots)
