@@ -208,3 +208,30 @@ def test_public_names() -> None:
 
     assert ds.calibrate is mod.calibrate is calibrate
     assert ds.tune.__module__ == "dynsurf.tuning.tune"
+
+
+def test_target_at_a_free_saturation_level_and_ascending() -> None:
+    """A target's v_max may be a parameter path (Table 4's lost headers): the run takes the
+    candidate's value; an ``ascending`` chain that a candidate breaks makes it infeasible."""
+    sc = with_overrides(load(BASE), {**SET, **TRUTH})
+    met = ds.simulate(with_overrides(sc, {"actuator.v_max": 10.0})).metrics()
+    spec = _spec(set={**SET, **TRUTH},
+                 params=[{"path": "study.v_max_sweep[0]", "low": 6.0, "high": 13.0}],
+                 targets=[{"scheme": "S1", "metric": "IAE", "v_max": "study.v_max_sweep[0]",
+                           "value": f"{met['IAE']:.6e}"}],
+                 ascending=[["study.v_max_sweep[0]", "actuator.v_max"]])
+    L = load_calibration(spec)
+    assert L.runs[0].v_max == "study.v_max_sweep[0]"
+    at = CalEvaluator(L, [], L.spec.optimizer, fixed={"study.v_max_sweep[0]": 10.0})
+    call = at(np.zeros((1, 0)), "check")
+    assert call.scores.objective[0] == 0.0 and call.scores.feasible[0]
+    assert at.evals.plan.columns["v_max"] == [10.0]
+    off = CalEvaluator(L, [], L.spec.optimizer, fixed={"study.v_max_sweep[0]": 12.0})
+    assert off(np.zeros((1, 0)), "check").scores.objective[0] > 1e-3
+    # the scenario's nominal v_max is 14: a lower level of 14.5 breaks the order
+    bad = CalEvaluator(L, [], L.spec.optimizer, fixed={"study.v_max_sweep[0]": 14.5})
+    s = bad(np.zeros((1, 0)), "check").scores
+    assert not s.feasible[0] and s.violation[0] == 1.0
+    spec["ascending"] = [["study.v_max_sweep[0]", "controller.nope"]]
+    with pytest.raises(CalibrationError, match="field ascending"):
+        load_calibration(spec)

@@ -105,6 +105,10 @@ def _decimals(text: str) -> int:
 class Target(_Strict):
     """A published value: ``metric`` of ``scheme`` (at ``v_max``) in ``scenario``.
 
+    ``v_max`` is a number, or the dotted path of a scenario parameter whose value is the
+    saturation level of the run (a free parameter when a level is not printed, e.g. Table 4's
+    lost column headers: ``"study.v_max_sweep[0]"``).
+
     ``value`` is the printed text (``"0.1190"``: its digits give the rounding interval) or a
     number with ``decimals`` (or the spec's ``decimals``).
     """
@@ -112,7 +116,7 @@ class Target(_Strict):
     scenario: str = ""
     scheme: str
     metric: str
-    v_max: FiniteFloat | None = None
+    v_max: FiniteFloat | str | None = None
     value: str | FiniteFloat
     decimals: Annotated[int, Field(ge=0, le=12)] | None = None
     weight: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
@@ -186,6 +190,7 @@ class CalibrationSpec(_Strict):
     params: Annotated[list[Param], Field(min_length=1)]
     targets: Annotated[list[Target], Field(min_length=1)]
     variants: list[Variant] = []
+    ascending: list[Annotated[list[str], Field(min_length=2)]] = []
     optimizer: Optimizer = Optimizer()
     profile: Profile = Profile()
     stability: Stability = Stability()
@@ -261,15 +266,25 @@ class Run:
 
     scenario: int
     scheme: str
-    v_max: float | None
+    v_max: float | str | None
     option: int
 
-    def overrides(self, variants: dict[str, Variant]) -> dict[str, Any]:
+    def level(self, values: dict[str, Any], base: dict[str, Any]) -> float | None:
+        """The run's saturation level: the number, or the value of the path (the candidate's
+        when it is a free parameter, else the scenario's)."""
+        if isinstance(self.v_max, str):
+            return float(values[self.v_max] if self.v_max in values
+                         else get_path(base, self.v_max, "targets.v_max"))
+        return self.v_max
+
+    def overrides(self, variants: dict[str, Variant], values: dict[str, Any] | None = None,
+                  base: dict[str, Any] | None = None) -> dict[str, Any]:
         ov: dict[str, Any] = {"controller.scheme": self.scheme}
         if self.scheme in variants:
             ov.update(variants[self.scheme].options[self.option])
-        if self.v_max is not None:
-            ov["actuator.v_max"] = self.v_max
+        vm = self.level(values or {}, base or {})
+        if vm is not None:
+            ov["actuator.v_max"] = vm
         return ov
 
 
@@ -319,7 +334,8 @@ class LoadedCalibration:
         if t.label:
             return t.label
         sc = self.spec.scenarios[self.spec.target_scenario(t)]
-        vm = f" v_max={t.v_max:g}" if t.v_max is not None else ""
+        vm = ("" if t.v_max is None else f" v_max={t.v_max}" if isinstance(t.v_max, str)
+              else f" v_max={t.v_max:g}")
         return f"{sc} {t.scheme} {t.metric}{vm}"
 
     def start_values(self) -> dict[str, Any]:
@@ -400,6 +416,18 @@ def load_calibration(spec: str | Path | dict[str, Any] | CalibrationSpec | Loade
             if isinstance(cur, bool) or not isinstance(cur, int | float):
                 raise _err(src, f"params[{i}].path: {p.path} is not a number in "
                                 f"{model.scenarios[k]} (got {cur!r})")
+    free = {p.path for p in model.params}
+    for i, chain in enumerate(model.ascending):
+        for p in chain:
+            if p in free:
+                continue
+            try:
+                cur = get_path(scenario_dict(bases[0]), p, f"ascending[{i}]")
+            except ScenarioError as err:
+                raise _err(src, f"ascending[{i}]: {p!r} is neither a parameter nor in "
+                                f"{model.scenarios[0]} ({err})") from None
+            if isinstance(cur, bool) or not isinstance(cur, int | float):
+                raise _err(src, f"ascending[{i}]: {p} is not a number (got {cur!r})")
     for i, v in enumerate(model.variants):
         for j, opt in enumerate(v.options):
             try:
@@ -410,7 +438,14 @@ def load_calibration(spec: str | Path | dict[str, Any] | CalibrationSpec | Loade
     for i, t in enumerate(model.targets):
         try:
             ov: dict[str, Any] = {"controller.scheme": t.scheme}
-            if t.v_max is not None:
+            if isinstance(t.v_max, str):
+                cur = get_path(scenario_dict(bases[model.target_scenario(t)]), t.v_max,
+                               f"targets[{i}].v_max")
+                if isinstance(cur, bool) or not isinstance(cur, int | float):
+                    raise _err(src, f"targets[{i}].v_max: {t.v_max} is not a number in the "
+                                    f"scenario (got {cur!r})")
+                ov["actuator.v_max"] = float(cur)
+            elif t.v_max is not None:
                 ov["actuator.v_max"] = t.v_max
             with_overrides(bases[model.target_scenario(t)], ov, src="target")
         except ScenarioError as err:
@@ -473,6 +508,7 @@ class CalEvaluator:
         self.evals = Evaluations(self.bases, self.executor, plan_hash or L.hash, paths, kinds,
                                  ["call", *self.ucols], out=out, describe=describe,
                                  chunk_size=optimizer.chunk_size, u_cmd=U_CMD in uses)
+        self._base_data = [scenario_dict(b) for b in self.bases]
         # execution order: scenario by scenario, then candidate, then run
         self._by_scen = [[r for r, run in enumerate(L.runs) if run.scenario == k]
                          for k in range(len(self.bases))]
@@ -501,14 +537,14 @@ class CalEvaluator:
                 for r in runs:
                     run = L.runs[r]
                     ov = {p: x for p, x in allv.items() if run.scenario in self._param_scen(p)}
-                    ov.update(run.overrides(L.variants))
+                    ov.update(run.overrides(L.variants, ov, self._base_data[k]))
                     ovs.append(ov)
                     groups.append(k)
                     where.append((s, r))
                     for key, x in (("call", len(self.calls)), ("restart", self.restart),
                                    ("phase", phase), ("cand", s), ("run", r),
                                    ("scenario", L.spec.scenarios[k]), ("scheme", run.scheme),
-                                   ("v_max", math.nan if run.v_max is None else run.v_max),
+                                   ("v_max", ov.get("actuator.v_max", math.nan)),
                                    ("option", run.option)):
                         rows[key].append(x)
                     for j, c in enumerate(self.ucols):
@@ -527,12 +563,28 @@ class CalEvaluator:
     def score(self, met: np.ndarray, codes: np.ndarray) -> tuple[Scores, Detail]:
         return score(self.loaded, met, codes)
 
+    def disorder(self, values: dict[str, Any]) -> int:
+        """How many neighbours of the ``ascending`` lists are not strictly increasing."""
+        allv = {**self.fixed, **values}
+        n = 0
+        for chain in self.loaded.spec.ascending:
+            xs = [float(allv[p]) if p in allv else float(get_path(self._base_data[0], p, "asc"))
+                  for p in chain]
+            n += sum(1 for a, b in itertools.pairwise(xs) if not a < b)
+        return n
+
     def __call__(self, U: np.ndarray, phase: str) -> Call:
         U = np.ascontiguousarray(np.clip(np.asarray(U, dtype=float), 0.0, 1.0))
         values = [self.values(u) for u in U]
         before = self.replayed
         met, codes = self.run(values, U, phase)
         sc, det = self.score(met, codes)
+        bad = np.array([self.disorder(v) for v in values], dtype=float)
+        if bad.any():  # an ordering the spec requires is broken: infeasible, ranked below
+            viol = sc.violation + bad
+            feas = sc.feasible & (bad == 0)
+            sc = Scores(sc.objective, viol, feas,
+                        np.where(feas, sc.objective, INFEASIBLE * (1.0 + viol)), sc.failures)
         call = Call(len(self.calls), phase, U, [{**self.fixed, **v} for v in values], sc,
                     self.replayed - before == codes.size, self.restart)
         self.calls.append(call)
