@@ -23,20 +23,17 @@ import itertools
 import json
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from dynsurf.core.atomic import write_text, write_with
 from dynsurf.scenarios.loader import (
-    TAGS,
     ScenarioError,
-    format_validation_error,
     get_path,
     load,
     scenario_dict,
@@ -44,16 +41,16 @@ from dynsurf.scenarios.loader import (
     with_overrides,
 )
 from dynsurf.scenarios.schema import Scenario
-from dynsurf.tuning.spec import METRICS, U_CMD, Optimizer, Var, _flatten
+from dynsurf.tuning.spec import METRICS, U_CMD, Optimizer, Var, read_toml, validate_spec
 from dynsurf.tuning.tune import (
     INFEASIBLE,
     Call,
     Scores,
     _best,
-    _drop_none,
     _version,
     optimise,
     running,
+    tagged_dict,
     to_toml,
 )
 
@@ -381,19 +378,8 @@ def load_calibration(spec: str | Path | dict[str, Any] | CalibrationSpec | Loade
                     raise CalibrationError(f"{spec}: no such calibration file or shipped spec "
                                            f"(shipped: {', '.join(shipped_calibrations())})")
             src = str(spec)
-            try:
-                text = p.read_text(encoding="utf-8")
-                data = tomllib.loads(text)
-            except OSError as err:
-                raise CalibrationError(f"{src}: cannot read: {err.strerror}") from None
-            except tomllib.TOMLDecodeError as err:
-                raise CalibrationError(f"{src}: not valid TOML: {err}") from None
-        if isinstance(data.get("set"), dict):
-            data["set"] = _flatten(data["set"])
-        try:
-            model = CalibrationSpec.model_validate(data)
-        except ValidationError as err:
-            raise CalibrationError(format_validation_error(err, src)) from None
+            text, data = read_toml(p, src, CalibrationError)
+        model = validate_spec(CalibrationSpec, data, src, CalibrationError)
     bases = []
     for i, name in enumerate(model.scenarios):
         try:
@@ -714,15 +700,7 @@ def _table_text(res: CalibrationResult) -> str:
 
 def calibrated_toml(loaded: LoadedCalibration, k: int, res: CalibrationResult) -> str:
     """Scenario ``k`` with the fitted values as ``{value, tag = "calibrated", note}``."""
-    base = loaded.bases[k]
-    data = _drop_none(scenario_dict(base))
-    for path, entry in base.provenance.items():
-        if entry.get("tag") in TAGS and path not in res.values:
-            try:
-                cur = get_path(data, path, "provenance")
-            except ValueError:
-                continue
-            set_path(data, path, {"value": cur, "tag": entry["tag"], "note": entry["note"]})
+    data = tagged_dict(loaded.bases[k], res.values)
     date = _dt.date.today().isoformat()
     for p in loaded.spec.params:
         if k not in loaded._scen(p):

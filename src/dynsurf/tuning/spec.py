@@ -349,6 +349,30 @@ def resolve_spec(path: str | Path) -> Path:
     return found
 
 
+def read_toml(path: Path, src: str, error: type[ValueError]) -> tuple[str, dict[str, Any]]:
+    """The text and the parsed mapping of a spec file; ``error`` (one line) if it cannot be."""
+    try:
+        text = path.read_text(encoding="utf-8")
+        return text, tomllib.loads(text)
+    except OSError as err:
+        raise error(f"{src}: cannot read: {err.strerror}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise error(f"{src}: not valid TOML: {err}") from None
+
+
+def validate_spec(model: type[Any], data: dict[str, Any], src: str,
+                  error: type[ValueError]) -> Any:
+    """``model`` validated from ``data`` (a nested ``[set]`` flattened to dotted paths);
+    ``error`` naming the file and the field."""
+    data = dict(data)
+    if isinstance(data.get("set"), dict):
+        data["set"] = _flatten(data["set"])
+    try:
+        return model.model_validate(data)
+    except ValidationError as err:
+        raise error(format_validation_error(err, src)) from None
+
+
 def load_tune(spec: str | Path | dict[str, Any] | TuneSpec | LoadedTune,
               root: str | Path | None = None) -> LoadedTune:
     """Read, validate and resolve a tuning spec; every path is checked against the base.
@@ -377,19 +401,8 @@ def load_tune(spec: str | Path | dict[str, Any] | TuneSpec | LoadedTune,
         else:
             p = resolve_spec(spec)
             src, folder = str(spec), p.parent
-            try:
-                text = p.read_text(encoding="utf-8")
-                data = tomllib.loads(text)
-            except OSError as err:
-                raise TuneError(f"{src}: cannot read: {err.strerror}") from None
-            except tomllib.TOMLDecodeError as err:
-                raise TuneError(f"{src}: not valid TOML: {err}") from None
-        if isinstance(data.get("set"), dict):
-            data["set"] = _flatten(data["set"])
-        try:
-            model = TuneSpec.model_validate(data)
-        except ValidationError as err:
-            raise TuneError(format_validation_error(err, src)) from None
+            text, data = read_toml(p, src, TuneError)
+        model = validate_spec(TuneSpec, data, src, TuneError)
     base_ref = model.base
     rel = Path(base_ref) if Path(base_ref).is_absolute() else folder / base_ref
     target: str | Path = rel if rel.suffix == ".toml" and rel.exists() else base_ref

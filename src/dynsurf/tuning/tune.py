@@ -574,20 +574,27 @@ def to_toml(data: dict[str, Any], prefix: str = "") -> str:
     return text
 
 
+def tagged_dict(base: Scenario, skip: dict[str, Any]) -> dict[str, Any]:
+    """``base`` as a plain mapping whose tagged values (``unknown``, ``inferred`` …) keep their
+    ``{value, tag, note}`` form, except the paths in ``skip`` (about to be re-tagged)."""
+    data = _drop_none(scenario_dict(base))
+    for path, entry in base.provenance.items():
+        if entry.get("tag") in TAGS and path not in skip:
+            try:
+                cur = get_path(data, path, "provenance")
+            except ValueError:
+                continue
+            set_path(data, path, {"value": cur, "tag": entry["tag"], "note": entry["note"]})
+    return data
+
+
 def best_toml(loaded: LoadedTune, res: TuneResult) -> str:
     """The base scenario with the tuned values as ``{value, tag = "tuned", note = "…"}``.
 
     The other provenance tags of the base are kept (``[set]`` overrides, tagged
     ``override`` in memory, are written as plain values).
     """
-    data = _drop_none(scenario_dict(loaded.base))
-    for path, entry in loaded.base.provenance.items():
-        if entry.get("tag") in TAGS and path not in res.values:
-            try:
-                cur = get_path(data, path, "provenance")
-            except ValueError:
-                continue
-            set_path(data, path, {"value": cur, "tag": entry["tag"], "note": entry["note"]})
+    data = tagged_dict(loaded.base, res.values)
     r = loaded.spec.robust
     state = "feasible" if res.feasible else "INFEASIBLE (least violation " \
         f"{res.violation:.6g})"
