@@ -77,20 +77,27 @@ def _signal_series(res: Any, signals: list[str]) -> dict[str, np.ndarray]:
     return out
 
 
-def _run_chunk(scenarios: list[Any], record: bool, signals: list[str]) -> list[RunOut]:
-    """Run a chunk of scenarios in one :func:`simulate_batch` call (compiled kernels, threads).
+def _run_chunk(scenarios: list[Any] | None, record: bool, signals: list[str], *,
+               base: Any = None, overrides: list[dict[str, Any]] | None = None) -> list[RunOut]:
+    """Run a chunk in one :func:`simulate_batch` call (compiled kernels, threads).
 
+    The runs are ``scenarios``, or ``base`` with each of ``overrides`` (applied inside the
+    batch's pipeline; a refused override is then a run with status ``invalid input``).
     :func:`dynsurf.engine.batch.simulate_batch` gives every run the metrics, status and
     series a run made alone would have (to the last bit); the per-run wall time is the
     call's wall time divided by its runs.
     """
     from dynsurf.engine.batch import simulate_batch
 
-    br = simulate_batch(None, scenarios=scenarios, record=record)
-    wall = br.wall_time_s / max(1, len(scenarios))
+    if scenarios is None:
+        br = simulate_batch(base, overrides, record=record, on_error="record")
+    else:
+        br = simulate_batch(None, scenarios=scenarios, record=record)
+    n = len(br.status)
+    wall = br.wall_time_s / max(1, n)
     return [RunOut(br.metrics[i], br.status[i], wall,
                    series=_signal_series(br.results[i], signals) if record else None)
-            for i in range(len(scenarios))]
+            for i in range(n)]
 
 
 def _run_one(sc: Any, record: bool, signals: list[str]) -> RunOut:
@@ -141,18 +148,27 @@ def _summaries(ser: dict[str, np.ndarray] | None, signals: list[str]) -> dict[st
     return out
 
 
-def run_chunk_task(task: ChunkTask) -> dict[str, Any]:
-    """Compute one chunk in a worker; return its columns (and series) as plain data.
+def _run_overrides(base: Any, task: ChunkTask, record: bool) -> list[RunOut]:
+    """The chunk in one :func:`simulate_batch` of ``base`` and the runs' overrides.
 
-    Never raises for a problem of a single run: a scenario that fails validation or a run
-    that raises gets ``status = "error: …"`` in its row.
+    The overrides are applied inside the batch's pipeline (its fast builder, while kernels
+    run); a run whose overrides the batch refused gets the row :func:`_run_isolated` gives it.
     """
-    from dynsurf.scenarios.loader import from_dict, with_overrides
+    from dynsurf.core.layout import INVALID_INPUT
 
-    if task.threads:
-        _set_threads(task.threads)
-    t0 = time.perf_counter()
-    base = from_dict(task.base, "sweep base")
+    outs = _run_chunk(None, record, task.signals, base=base, overrides=task.overrides)
+    for i, rid in enumerate(task.run_ids):
+        if outs[i].status is not None and outs[i].status.code == INVALID_INPUT:
+            one = ChunkTask(task.index, [rid], [task.overrides[i]], task.base, task.metrics,
+                            task.signals)
+            outs[i] = _run_isolated(base, one, record)[0]
+    return outs
+
+
+def _run_isolated(base: Any, task: ChunkTask, record: bool) -> list[RunOut]:
+    """Each run's scenario built alone: a refused override or a raising run is its row."""
+    from dynsurf.scenarios.loader import with_overrides
+
     outs: list[RunOut | None] = []
     scs: list[Any] = []
     where: list[int] = []
@@ -163,7 +179,6 @@ def run_chunk_task(task: ChunkTask) -> dict[str, Any]:
             outs.append(None)
         except Exception as err:  # noqa: BLE001 - recorded in the run's row
             outs.append(RunOut({}, None, 0.0, error=_one_line(err)))
-    record = bool(task.signals)
     if scs:
         try:
             done = _run_chunk(scs, record, task.signals)
@@ -171,6 +186,26 @@ def run_chunk_task(task: ChunkTask) -> dict[str, Any]:
             done = [_run_one(sc, record, task.signals) for sc in scs]
         for i, out in zip(where, done, strict=True):
             outs[i] = out
+    return outs  # type: ignore[return-value]
+
+
+def run_chunk_task(task: ChunkTask) -> dict[str, Any]:
+    """Compute one chunk in a worker; return its columns (and series) as plain data.
+
+    Never raises for a problem of a single run: a scenario that fails validation or a run
+    that raises gets ``status = "error: …"`` in its row.
+    """
+    from dynsurf.scenarios.loader import from_dict
+
+    if task.threads:
+        _set_threads(task.threads)
+    t0 = time.perf_counter()
+    base = from_dict(task.base, "sweep base")
+    record = bool(task.signals)
+    try:
+        outs = _run_overrides(base, task, record)
+    except Exception:  # noqa: BLE001 - isolate the failing run(s)
+        outs = _run_isolated(base, task, record)
     cols: dict[str, list[Any]] = {"run_id": list(task.run_ids)}
     for m in task.metrics:
         cols[m] = [float(o.metrics.get(m, math.nan)) for o in outs]
