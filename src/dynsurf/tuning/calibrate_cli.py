@@ -6,9 +6,9 @@
                                 [--no-plots] [--no-profile]
     dynsurf calibrate --summary DIR [--metric IAE]
 
-Exit codes: 0 done; 2 bad input (spec, ``--scheduler``); 4 ``--summary`` skipped unreadable
-chunk files; 5 an output could not be written (stored evaluations are kept: the same command
-resumes); 130 interrupted.
+Exit codes: 0 done; 2 bad input (spec, ``--scheduler``); 4 chunks that could not be computed
+(rerun to retry), or ``--summary`` skipped unreadable chunk files; 5 an output could not be
+written (stored evaluations are kept: the same command resumes); 130 interrupted.
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ def add_calibrate_parser(subparsers: Any) -> argparse.ArgumentParser:
                     "of log residuals beyond each value's rounding interval) with the tuning "
                     "layer's differential evolution, then profile each parameter and check "
                     "the optimum at a finer dt.  Rerunning the same command resumes.  Shipped "
-                    "specs: calibrate-smd-case1, calibrate-smd-case2, calibrate-smd-both.",
+                    "specs: calibrate-smd-case1, calibrate-smd-case2, calibrate-smd-case2-table4, "
+                    "calibrate-smd-both.",
         epilog=EXIT_CODES_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_common_args(p, "calibration")
     p.add_argument("--no-profile", action="store_true", help="skip the identifiability profile")
