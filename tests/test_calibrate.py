@@ -235,3 +235,20 @@ def test_target_at_a_free_saturation_level_and_ascending() -> None:
     spec["ascending"] = [["study.v_max_sweep[0]", "controller.nope"]]
     with pytest.raises(CalibrationError, match="field ascending"):
         load_calibration(spec)
+
+
+def test_calibrated_element_of_a_tagged_list_keeps_the_others_tags(tmp_path: Path) -> None:
+    # case 2's v_max_sweep is one tagged list; calibrating its element 0 tags that element
+    # and keeps the list's tag on the others (the written file loads)
+    from dynsurf.scenarios.loader import set_path
+    from dynsurf.tuning.tune import tagged_dict, to_toml
+
+    sc = load("chen2016/smd-case2")
+    d = tagged_dict(sc, {"study.v_max_sweep[0]": 2.0})
+    set_path(d, "study.v_max_sweep[0]", {"value": 2.0, "tag": "calibrated", "note": "fit"})
+    (tmp_path / "c.toml").write_text(to_toml(d), encoding="utf-8")
+    back = ds.load(tmp_path / "c.toml")
+    assert back.study["v_max_sweep"] == [2.0] + sc.study["v_max_sweep"][1:]
+    tags = {k: v["tag"] for k, v in back.provenance.items() if k.startswith("study.")}
+    assert tags == {"study.v_max_sweep[0]": "calibrated", "study.v_max_sweep[1]": "unknown",
+                    "study.v_max_sweep[2]": "unknown"}

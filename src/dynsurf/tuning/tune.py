@@ -579,12 +579,20 @@ def tagged_dict(base: Scenario, skip: dict[str, Any]) -> dict[str, Any]:
     ``{value, tag, note}`` form, except the paths in ``skip`` (about to be re-tagged)."""
     data = _drop_none(scenario_dict(base))
     for path, entry in base.provenance.items():
-        if entry.get("tag") in TAGS and path not in skip:
-            try:
-                cur = get_path(data, path, "provenance")
-            except ValueError:
-                continue
-            set_path(data, path, {"value": cur, "tag": entry["tag"], "note": entry["note"]})
+        if entry.get("tag") not in TAGS or path in skip:
+            continue
+        try:
+            cur = get_path(data, path, "provenance")
+        except ValueError:
+            continue
+        tag = {"tag": entry["tag"], "note": entry["note"]}
+        if isinstance(cur, list) and any(k.startswith(f"{path}[") for k in skip):
+            # some elements are re-tagged: the others keep the list's tag, one by one
+            for i, x in enumerate(cur):
+                if f"{path}[{i}]" not in skip:
+                    set_path(data, f"{path}[{i}]", {"value": x, **tag})
+        else:
+            set_path(data, path, {"value": cur, **tag})
     return data
 
 
