@@ -285,3 +285,17 @@ def test_restarts_deterministic_best_kept_and_resumable(tmp_path):
     again = tune(spec, tmp_path / "a", workers=1, plots=False)
     assert again.runs_simulated == 0 and again.runs_replayed == a.runs_simulated
     assert again.values == a.values and again.restarts == a.restarts
+
+
+def test_resume_refuses_rows_of_another_code_unless_allowed(tmp_path, monkeypatch):
+    import dynsurf.sweeps.plan as plan
+    from dynsurf.sweeps import read_manifest
+
+    spec = _small_spec(tmp_path, maxiter=1, polish=False)
+    a = tune(spec, tmp_path / "out", workers=1, plots=False)
+    monkeypatch.setattr(plan, "source_hash", lambda: "edited")
+    with pytest.raises(TuneError, match="mix code versions"):
+        tune(spec, tmp_path / "out", workers=1, plots=False)
+    b = tune(spec, tmp_path / "out", workers=1, plots=False, allow_code_change=True)
+    assert b.runs_simulated == 0 and b.values == a.values
+    assert read_manifest(tmp_path / "out")["codes"][1].endswith("+edited")

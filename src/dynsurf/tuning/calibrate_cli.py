@@ -50,7 +50,7 @@ def run_calibrate_command(args: argparse.Namespace) -> int:
         out = Path(args.out) if args.out else Path("out") / "calibrate" / loaded.name
         res = calibrate(loaded, out, workers=args.workers, processes=args.processes,
                         scheduler=args.scheduler, plots=not args.no_plots,
-                        profile=not args.no_profile)
+                        profile=not args.no_profile, allow_code_change=args.allow_code_change)
         print(res.summary())
         print(f"wrote {out}/calibrated.toml, table.txt, table.json, result.json"
               + ("" if args.no_plots else ", profiles.png"))

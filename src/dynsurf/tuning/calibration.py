@@ -460,7 +460,7 @@ class CalEvaluator:
     def __init__(self, loaded: LoadedCalibration, params: list[Param], optimizer: Optimizer,
                  fixed: dict[str, Any] | None = None, executor: Any = None,
                  out: Path | None = None, plan_hash: str | None = None,
-                 bases: list[Scenario] | None = None) -> None:
+                 bases: list[Scenario] | None = None, allow_code_change: bool = False) -> None:
         from dynsurf.tuning.evals import Evaluations
         from dynsurf.tuning.tune import make_executor
 
@@ -493,7 +493,8 @@ class CalEvaluator:
         uses = {t.metric for t in L.spec.targets}
         self.evals = Evaluations(self.bases, self.executor, plan_hash or L.hash, paths, kinds,
                                  ["call", *self.ucols], out=out, describe=describe,
-                                 chunk_size=optimizer.chunk_size, u_cmd=U_CMD in uses)
+                                 chunk_size=optimizer.chunk_size, u_cmd=U_CMD in uses,
+                                 allow_code_change=allow_code_change)
         self._base_data = [scenario_dict(b) for b in self.bases]
         # execution order: scenario by scenario, then candidate, then run
         self._by_scen = [[r for r, run in enumerate(L.runs) if run.scenario == k]
@@ -753,7 +754,7 @@ def _sub_hash(loaded: LoadedCalibration, sub: str, extra: Any) -> str:
 
 def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = None, *,
               processes: int = 0, scheduler: Any = None, plots: bool = True,
-              profile: bool = True) -> CalibrationResult:
+              profile: bool = True, allow_code_change: bool = False) -> CalibrationResult:
     """Fit the free parameters of a calibration spec to its published targets.
 
     Parameters
@@ -765,8 +766,9 @@ def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = No
         as sweep results directories (``OUT`` for the main search, ``OUT/profiles/pI-J``
         per profile point; rerunning resumes; ``dynsurf sweep --summary OUT``).  Without it
         nothing is written.
-    workers, processes, scheduler
-        Where the chunks run, as in :func:`dynsurf.tuning.tune.tune`.
+    workers, processes, scheduler, allow_code_change
+        Where the chunks run, and resuming rows of another dynsurf version, as in
+        :func:`dynsurf.tuning.tune.tune`.
     plots : bool
         Write ``profiles.png``.
     profile : bool
@@ -780,11 +782,11 @@ def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = No
     """
     L = load_calibration(spec)
     with running(L.bases[0], workers, processes, scheduler, CalibrationError) as exe:
-        return _calibrate(L, out, exe, plots, profile)
+        return _calibrate(L, out, exe, plots, profile, allow_code_change)
 
 
 def _calibrate(L: LoadedCalibration, out: str | Path | None, exe: Any, plots: bool,
-               profile: bool) -> CalibrationResult:
+               profile: bool, allow: bool) -> CalibrationResult:
     t0 = time.perf_counter()
     sp = L.spec
     outp = Path(out) if out is not None else None
@@ -794,7 +796,7 @@ def _calibrate(L: LoadedCalibration, out: str | Path | None, exe: Any, plots: bo
                   extra: Any = None) -> CalEvaluator:
         where = None if outp is None else (outp if sub == "main" else outp / "profiles" / sub)
         return CalEvaluator(L, ps, opt, fixed=fixed, executor=exe, out=where,
-                            plan_hash=_sub_hash(L, sub, extra))
+                            plan_hash=_sub_hash(L, sub, extra), allow_code_change=allow)
 
     ev = evaluator("main", params, sp.optimizer, {})
     try:

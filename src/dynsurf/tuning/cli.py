@@ -36,6 +36,9 @@ def add_common_args(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="Dask scheduler address, e.g. tcp://10.0.0.1:8786 (needs dask)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--allow-code-change", action="store_true",
+                   help="resume although another dynsurf version (or edited sources) computed "
+                        "the stored evaluations; the manifest records every version")
     p.add_argument("--summary", metavar="DIR",
                    help="print the summary table of a results folder's evaluations and "
                         "write its plots (as dynsurf sweep --summary)")
@@ -104,7 +107,8 @@ def run_tune_command(args: argparse.Namespace) -> int:
         loaded = load_tune(args.spec)
         out = Path(args.out) if args.out else Path("out") / "tune" / loaded.name
         res = tune(loaded, out, workers=args.workers, processes=args.processes,
-                   scheduler=args.scheduler, plots=not args.no_plots)
+                   scheduler=args.scheduler, plots=not args.no_plots,
+                   allow_code_change=args.allow_code_change)
         print(res.summary())
         v = res.validation
         print(f"validation on {v['draws']} fresh draws (seed {v['seed']}): start "

@@ -139,15 +139,21 @@ class Evaluations:
     chunk_size : int
     u_cmd : bool
         Record the control signals for :data:`U_CMD`.
+    allow_code_change : bool
+        Resume a folder whose rows another dynsurf version computed, and accept chunks from
+        workers of another version (the manifest records every version), as
+        ``dynsurf sweep --allow-code-change``.
     """
 
     def __init__(self, bases: list[Scenario], executor: ex.Executor, plan_hash: str,
                  paths: list[str], kinds: dict[str, str], keys: list[str], *,
                  out: Path | None = None, describe: dict[str, Any] | None = None,
-                 chunk_size: int = 128, u_cmd: bool = False) -> None:
+                 chunk_size: int = 128, u_cmd: bool = False,
+                 allow_code_change: bool = False) -> None:
         self.executor = executor
         self.plan = EvalPlan(plan_hash, paths, chunk_size)
         self.keys = keys
+        self.allow = allow_code_change
         self.signals = sorted({s for b in bases for s in control_signals(b)}) if u_cmd else []
         self._extra = {"simulation.record_every": 1} if u_cmd else {}
         self._bases = [scenario_dict(b) for b in bases]
@@ -160,7 +166,7 @@ class Evaluations:
             try:
                 self.store.open(self.plan, info)
                 done = {int(f.name[6:-8]) for f in self.store.runs.glob("chunk-*.parquet")}
-                check_code(self.store, self.plan, done, False)  # type: ignore[arg-type]
+                check_code(self.store, self.plan, done, self.allow)  # type: ignore[arg-type]
             except SweepError as err:
                 self.store.close()
                 raise EvalError(str(err)) from None
@@ -197,10 +203,10 @@ class Evaluations:
 
     def _write(self, k: int, res: dict[str, Any]) -> None:
         code = str(res.get("code") or self.plan.code)
-        if res.get("pid") != os.getpid() and code != self.plan.code:
+        if res.get("pid") != os.getpid() and code != self.plan.code and not self.allow:
             raise EvalError(f"chunk {k} was computed by dynsurf {code} (worker process "
                             f"{res.get('pid')}), but this runs dynsurf {self.plan.code}: run "
-                            f"the same dynsurf on every worker")
+                            f"the same dynsurf on every worker, or pass --allow-code-change")
         if self.store is not None:
             tag_chunks(self.store, code)
             self.store.write_chunk(self.plan, k, res["columns"])

@@ -163,7 +163,8 @@ class Evaluator:
     """
 
     def __init__(self, loaded: LoadedTune, executor: Any, out: Path | None = None,
-                 draws: list[dict[str, Any]] | None = None) -> None:
+                 draws: list[dict[str, Any]] | None = None,
+                 allow_code_change: bool = False) -> None:
         from dynsurf.sweeps.store import param_kinds
         from dynsurf.tuning.evals import Evaluations
 
@@ -186,7 +187,7 @@ class Evaluator:
         self.evals = Evaluations([loaded.base], executor, loaded.hash, paths, kinds,
                                  ["call", *self.ucols], out=out, describe=describe,
                                  chunk_size=self.spec.optimizer.chunk_size,
-                                 u_cmd=U_CMD in terms)
+                                 u_cmd=U_CMD in terms, allow_code_change=allow_code_change)
         self.calls: list[Call] = []
         self.restart = 0
         self.simulated = 0
@@ -417,7 +418,8 @@ def _restarts(calls: list[Call]) -> list[dict[str, Any]]:
 
 # ----------------------------------------------------------------------------- public
 def tune(spec: Any, out: str | Path | None = None, workers: int | None = None, *,
-         processes: int = 0, scheduler: Any = None, plots: bool = True) -> TuneResult:
+         processes: int = 0, scheduler: Any = None, plots: bool = True,
+         allow_code_change: bool = False) -> TuneResult:
     """Tune the decision variables of a spec; write the outputs to ``out``.
 
     Parameters
@@ -437,6 +439,9 @@ def tune(spec: Any, out: str | Path | None = None, workers: int | None = None, *
         A Dask scheduler address or client: chunks go to that cluster.
     plots : bool
         Write the two PNG figures (needs matplotlib).
+    allow_code_change : bool
+        Resume ``out`` although another dynsurf version (or edited sources) computed its
+        stored rows; without it that is refused (as ``dynsurf sweep`` does).
 
     Returns
     -------
@@ -452,7 +457,7 @@ def tune(spec: Any, out: str | Path | None = None, workers: int | None = None, *
     loaded = load_tune(spec)
     outp = Path(out) if out is not None else None
     with running(loaded.base, workers, processes, scheduler, TuneError) as exe:
-        ev = Evaluator(loaded, exe, outp)
+        ev = Evaluator(loaded, exe, outp, allow_code_change=allow_code_change)
         try:
             optimise(ev)
         finally:
