@@ -1,4 +1,4 @@
-"""dynsurf.tuning.calibrate: synthetic recovery, spec validation, the rounding-interval rule."""
+"""dynsurf.tuning.calibration: synthetic recovery, spec validation, the rounding-interval rule."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 
 import dynsurf as ds
 from dynsurf.scenarios.loader import load, with_overrides
-from dynsurf.tuning.calibrate import (
+from dynsurf.tuning.calibration import (
     CalEvaluator,
     CalibrationError,
     calibrate,
@@ -83,6 +83,16 @@ def test_synthetic_recovery(tmp_path: Path) -> None:
     assert set(res.profiles) == set(TRUTH)
     assert all(len(v) == 3 for v in res.profiles.values())
     assert not res.stability["moved"]
+    # the evaluations are a sweep store: --summary reads it, one group per scheme
+    from dynsurf.sweeps import read_manifest, read_results, summarize
+
+    rows = read_results(out).to_pydict()
+    n = len(rows["run_id"])
+    assert read_manifest(out)["n_runs"] == n > 0 and n % len(RUNS) == 0
+    assert set(rows["scheme"]) == {"S1", "S3"}
+    text = summarize(out, "IAE", plots=False).text
+    assert "scheme=S1" in text and "scheme=S3" in text
+    assert (out / "profiles" / "p0-0" / "sweep.json").is_file()
     # resume: the same folder replays every stored call without simulating
     again = calibrate(_spec(), out, workers=2, plots=False)
     assert again.values == res.values
@@ -91,11 +101,11 @@ def test_synthetic_recovery(tmp_path: Path) -> None:
 
 def test_truth_scores_zero_every_target_inside() -> None:
     L = load_calibration(_spec())
-    ev = CalEvaluator(L, [], L.spec.optimizer, fixed=TRUTH, workers=2)
+    ev = CalEvaluator(L, [], L.spec.optimizer, fixed=TRUTH)
     call = ev(np.zeros((1, 0)), "check")
     assert call.scores.objective[0] == 0.0
     assert (ev.details[0].res == 0.0).all()
-    off = CalEvaluator(L, [], L.spec.optimizer, fixed={"plant.params.m": 0.3}, workers=2)
+    off = CalEvaluator(L, [], L.spec.optimizer, fixed={"plant.params.m": 0.3})
     assert off(np.zeros((1, 0)), "check").scores.objective[0] > 1e-3
 
 
@@ -182,7 +192,7 @@ def test_variant_chosen_per_candidate_and_multiple_of() -> None:
                        for m in METRICS]
     L = load_calibration(spec)
     assert len(L.runs) == 2 and len(L.combos) == 2
-    ev = CalEvaluator(L, [], L.spec.optimizer, fixed=TRUTH, workers=2)
+    ev = CalEvaluator(L, [], L.spec.optimizer, fixed=TRUTH)
     call = ev(np.zeros((1, 0)), "check")
     assert call.scores.objective[0] == 0.0 and ev.details[0].combo[0] == 1
     # a snapped parameter stays on its grid and inside its bounds
@@ -191,3 +201,54 @@ def test_variant_chosen_per_candidate_and_multiple_of() -> None:
     for u in np.linspace(0.0, 1.0, 37):
         x = p.value(float(u))
         assert p.low <= x <= p.high and abs(x / 0.02 - round(x / 0.02)) < 1e-9
+
+
+def test_public_names() -> None:
+    import dynsurf.tuning.calibration as mod
+
+    assert ds.calibrate is mod.calibrate is calibrate
+    assert ds.tune.__module__ == "dynsurf.tuning.tune"
+
+
+def test_target_at_a_free_saturation_level_and_ascending() -> None:
+    """A target's v_max may be a parameter path (Table 4's lost headers): the run takes the
+    candidate's value; an ``ascending`` chain that a candidate breaks makes it infeasible."""
+    sc = with_overrides(load(BASE), {**SET, **TRUTH})
+    met = ds.simulate(with_overrides(sc, {"actuator.v_max": 10.0})).metrics()
+    spec = _spec(set={**SET, **TRUTH},
+                 params=[{"path": "study.v_max_sweep[0]", "low": 6.0, "high": 13.0}],
+                 targets=[{"scheme": "S1", "metric": "IAE", "v_max": "study.v_max_sweep[0]",
+                           "value": f"{met['IAE']:.6e}"}],
+                 ascending=[["study.v_max_sweep[0]", "actuator.v_max"]])
+    L = load_calibration(spec)
+    assert L.runs[0].v_max == "study.v_max_sweep[0]"
+    at = CalEvaluator(L, [], L.spec.optimizer, fixed={"study.v_max_sweep[0]": 10.0})
+    call = at(np.zeros((1, 0)), "check")
+    assert call.scores.objective[0] == 0.0 and call.scores.feasible[0]
+    assert at.evals.plan.columns["v_max"] == [10.0]
+    off = CalEvaluator(L, [], L.spec.optimizer, fixed={"study.v_max_sweep[0]": 12.0})
+    assert off(np.zeros((1, 0)), "check").scores.objective[0] > 1e-3
+    # the scenario's nominal v_max is 14: a lower level of 14.5 breaks the order
+    bad = CalEvaluator(L, [], L.spec.optimizer, fixed={"study.v_max_sweep[0]": 14.5})
+    s = bad(np.zeros((1, 0)), "check").scores
+    assert not s.feasible[0] and s.violation[0] == 1.0
+    spec["ascending"] = [["study.v_max_sweep[0]", "controller.nope"]]
+    with pytest.raises(CalibrationError, match="field ascending"):
+        load_calibration(spec)
+
+
+def test_calibrated_element_of_a_tagged_list_keeps_the_others_tags(tmp_path: Path) -> None:
+    # case 2's v_max_sweep is one tagged list; calibrating its element 0 tags that element
+    # and keeps the list's tag on the others (the written file loads)
+    from dynsurf.scenarios.loader import set_path
+    from dynsurf.tuning.tune import tagged_dict, to_toml
+
+    sc = load("chen2016/smd-case2")
+    d = tagged_dict(sc, {"study.v_max_sweep[0]": 2.0})
+    set_path(d, "study.v_max_sweep[0]", {"value": 2.0, "tag": "calibrated", "note": "fit"})
+    (tmp_path / "c.toml").write_text(to_toml(d), encoding="utf-8")
+    back = ds.load(tmp_path / "c.toml")
+    assert back.study["v_max_sweep"] == [2.0] + sc.study["v_max_sweep"][1:]
+    tags = {k: v["tag"] for k, v in back.provenance.items() if k.startswith("study.")}
+    assert tags == {"study.v_max_sweep[0]": "calibrated", "study.v_max_sweep[1]": "unknown",
+                    "study.v_max_sweep[2]": "unknown"}

@@ -2,8 +2,8 @@
 
 The free parameters (dotted scenario paths, bounds, linear/log) are searched with the tuning
 layer's differential evolution and batched polish (:func:`dynsurf.tuning.tune.optimise`); every
-optimiser call is ONE :func:`dynsurf.simulate_batch` of (candidates × target runs), stored as a
-resumable Parquet file (:class:`dynsurf.tuning.tune.Store`).
+optimiser call is one block of (candidates × target runs), computed by the sweeps' executors and
+stored in a sweep results directory, as a tune's (:mod:`dynsurf.tuning.evals`; resumable).
 
 Objective (``docs/calibration.md``): the weighted RMS over the targets of
 ``max(0, |ln(ours / published)| − r)``, with ``r = ln((p + h) / p)`` the relative half-width of
@@ -23,21 +23,17 @@ import itertools
 import json
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from dynsurf.core.atomic import write_text, write_with
-from dynsurf.engine.batch import METRIC_NAMES, simulate_batch
 from dynsurf.scenarios.loader import (
-    TAGS,
     ScenarioError,
-    format_validation_error,
     get_path,
     load,
     scenario_dict,
@@ -45,16 +41,16 @@ from dynsurf.scenarios.loader import (
     with_overrides,
 )
 from dynsurf.scenarios.schema import Scenario
-from dynsurf.tuning.spec import Optimizer, Var, _flatten
+from dynsurf.tuning.spec import METRICS, U_CMD, Optimizer, Var, read_toml, validate_spec
 from dynsurf.tuning.tune import (
     INFEASIBLE,
     Call,
     Scores,
-    Store,
     _best,
-    _drop_none,
     _version,
     optimise,
+    running,
+    tagged_dict,
     to_toml,
 )
 
@@ -63,8 +59,6 @@ __all__ = ["CalibrationError", "CalibrationResult", "CalibrationSpec", "LoadedCa
            "shipped_calibrations"]
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-#: Status code of a run whose scenario could not be built (a parameter refused).
-BUILD_FAILED = -1
 #: Objectives below this count as 0 in the stability check (a 0.1 % log residual): a move of
 #: ``threshold · max(objective, STABILITY_FLOOR)`` is flagged.
 STABILITY_FLOOR = 1e-3
@@ -108,6 +102,10 @@ def _decimals(text: str) -> int:
 class Target(_Strict):
     """A published value: ``metric`` of ``scheme`` (at ``v_max``) in ``scenario``.
 
+    ``v_max`` is a number, or the dotted path of a scenario parameter whose value is the
+    saturation level of the run (a free parameter when a level is not printed, e.g. Table 4's
+    lost column headers: ``"study.v_max_sweep[0]"``).
+
     ``value`` is the printed text (``"0.1190"``: its digits give the rounding interval) or a
     number with ``decimals`` (or the spec's ``decimals``).
     """
@@ -115,7 +113,7 @@ class Target(_Strict):
     scenario: str = ""
     scheme: str
     metric: str
-    v_max: FiniteFloat | None = None
+    v_max: FiniteFloat | str | None = None
     value: str | FiniteFloat
     decimals: Annotated[int, Field(ge=0, le=12)] | None = None
     weight: Annotated[float, Field(gt=0.0, allow_inf_nan=False)] = 1.0
@@ -123,9 +121,9 @@ class Target(_Strict):
 
     @model_validator(mode="after")
     def _check(self) -> Target:
-        if self.metric not in METRIC_NAMES:
+        if self.metric not in METRICS:
             raise ValueError(f"metric: unknown metric {self.metric!r}; allowed: "
-                             f"{', '.join(METRIC_NAMES)}")
+                             f"{', '.join(METRICS)}")
         if isinstance(self.value, str):
             try:
                 v = float(self.value)
@@ -189,6 +187,7 @@ class CalibrationSpec(_Strict):
     params: Annotated[list[Param], Field(min_length=1)]
     targets: Annotated[list[Target], Field(min_length=1)]
     variants: list[Variant] = []
+    ascending: list[Annotated[list[str], Field(min_length=2)]] = []
     optimizer: Optimizer = Optimizer()
     profile: Profile = Profile()
     stability: Stability = Stability()
@@ -264,15 +263,25 @@ class Run:
 
     scenario: int
     scheme: str
-    v_max: float | None
+    v_max: float | str | None
     option: int
 
-    def overrides(self, variants: dict[str, Variant]) -> dict[str, Any]:
+    def level(self, values: dict[str, Any], base: dict[str, Any]) -> float | None:
+        """The run's saturation level: the number, or the value of the path (the candidate's
+        when it is a free parameter, else the scenario's)."""
+        if isinstance(self.v_max, str):
+            return float(values[self.v_max] if self.v_max in values
+                         else get_path(base, self.v_max, "targets.v_max"))
+        return self.v_max
+
+    def overrides(self, variants: dict[str, Variant], values: dict[str, Any] | None = None,
+                  base: dict[str, Any] | None = None) -> dict[str, Any]:
         ov: dict[str, Any] = {"controller.scheme": self.scheme}
         if self.scheme in variants:
             ov.update(variants[self.scheme].options[self.option])
-        if self.v_max is not None:
-            ov["actuator.v_max"] = self.v_max
+        vm = self.level(values or {}, base or {})
+        if vm is not None:
+            ov["actuator.v_max"] = vm
         return ov
 
 
@@ -300,7 +309,7 @@ class LoadedCalibration:
                     self.runs.append(Run(*key))
                 idx[c, j] = keys[key]
         self.index = idx
-        self.col = np.array([METRIC_NAMES.index(t.metric) for t in sp.targets])
+        self.col = np.array([METRICS.index(t.metric) for t in sp.targets])
         self.published = np.array([t.published for t in sp.targets])
         self.r = np.array([rounding_halfwidth(t.published, sp.target_decimals(t))
                            for t in sp.targets])
@@ -322,7 +331,8 @@ class LoadedCalibration:
         if t.label:
             return t.label
         sc = self.spec.scenarios[self.spec.target_scenario(t)]
-        vm = f" v_max={t.v_max:g}" if t.v_max is not None else ""
+        vm = ("" if t.v_max is None else f" v_max={t.v_max}" if isinstance(t.v_max, str)
+              else f" v_max={t.v_max:g}")
         return f"{sc} {t.scheme} {t.metric}{vm}"
 
     def start_values(self) -> dict[str, Any]:
@@ -368,19 +378,8 @@ def load_calibration(spec: str | Path | dict[str, Any] | CalibrationSpec | Loade
                     raise CalibrationError(f"{spec}: no such calibration file or shipped spec "
                                            f"(shipped: {', '.join(shipped_calibrations())})")
             src = str(spec)
-            try:
-                text = p.read_text(encoding="utf-8")
-                data = tomllib.loads(text)
-            except OSError as err:
-                raise CalibrationError(f"{src}: cannot read: {err.strerror}") from None
-            except tomllib.TOMLDecodeError as err:
-                raise CalibrationError(f"{src}: not valid TOML: {err}") from None
-        if isinstance(data.get("set"), dict):
-            data["set"] = _flatten(data["set"])
-        try:
-            model = CalibrationSpec.model_validate(data)
-        except ValidationError as err:
-            raise CalibrationError(format_validation_error(err, src)) from None
+            text, data = read_toml(p, src, CalibrationError)
+        model = validate_spec(CalibrationSpec, data, src, CalibrationError)
     bases = []
     for i, name in enumerate(model.scenarios):
         try:
@@ -403,6 +402,18 @@ def load_calibration(spec: str | Path | dict[str, Any] | CalibrationSpec | Loade
             if isinstance(cur, bool) or not isinstance(cur, int | float):
                 raise _err(src, f"params[{i}].path: {p.path} is not a number in "
                                 f"{model.scenarios[k]} (got {cur!r})")
+    free = {p.path for p in model.params}
+    for i, chain in enumerate(model.ascending):
+        for p in chain:
+            if p in free:
+                continue
+            try:
+                cur = get_path(scenario_dict(bases[0]), p, f"ascending[{i}]")
+            except ScenarioError as err:
+                raise _err(src, f"ascending[{i}]: {p!r} is neither a parameter nor in "
+                                f"{model.scenarios[0]} ({err})") from None
+            if isinstance(cur, bool) or not isinstance(cur, int | float):
+                raise _err(src, f"ascending[{i}]: {p} is not a number (got {cur!r})")
     for i, v in enumerate(model.variants):
         for j, opt in enumerate(v.options):
             try:
@@ -413,7 +424,14 @@ def load_calibration(spec: str | Path | dict[str, Any] | CalibrationSpec | Loade
     for i, t in enumerate(model.targets):
         try:
             ov: dict[str, Any] = {"controller.scheme": t.scheme}
-            if t.v_max is not None:
+            if isinstance(t.v_max, str):
+                cur = get_path(scenario_dict(bases[model.target_scenario(t)]), t.v_max,
+                               f"targets[{i}].v_max")
+                if isinstance(cur, bool) or not isinstance(cur, int | float):
+                    raise _err(src, f"targets[{i}].v_max: {t.v_max} is not a number in the "
+                                    f"scenario (got {cur!r})")
+                ov["actuator.v_max"] = float(cur)
+            elif t.v_max is not None:
                 ov["actuator.v_max"] = t.v_max
             with_overrides(bases[model.target_scenario(t)], ov, src="target")
         except ScenarioError as err:
@@ -432,24 +450,55 @@ class Detail:
 
 
 class CalEvaluator:
-    """Scaled candidates → one batch of (candidates × target runs) per call; the interface
-    :func:`dynsurf.tuning.tune.optimise` drives (``spec.vars``, ``spec.optimizer``, ``calls``).
+    """Scaled candidates → one call of (candidates × target runs); the interface
+    :func:`dynsurf.tuning.tune.optimise` drives (``spec.vars``, ``spec.optimizer``, ``calls``,
+    ``restart``).  The runs go through ``executor`` and, with ``out``, into a sweep results
+    directory (:class:`dynsurf.tuning.evals.Evaluations`), ordered scenario by scenario so
+    that a chunk has one base.
     """
 
     def __init__(self, loaded: LoadedCalibration, params: list[Param], optimizer: Optimizer,
-                 fixed: dict[str, Any] | None = None, store: Store | None = None,
-                 workers: int | None = None, bases: list[Scenario] | None = None) -> None:
+                 fixed: dict[str, Any] | None = None, executor: Any = None,
+                 out: Path | None = None, plan_hash: str | None = None,
+                 bases: list[Scenario] | None = None, allow_code_change: bool = False) -> None:
+        from dynsurf.tuning.evals import Evaluations
+        from dynsurf.tuning.tune import make_executor
+
         self.loaded = loaded
         self.spec = SimpleNamespace(vars=params, optimizer=optimizer)
         self.params = params
         self.fixed = dict(fixed or {})
-        self.store = store
-        self.workers = workers
+        self._own = executor is None
+        self.executor = make_executor() if executor is None else executor
         self.bases = bases if bases is not None else loaded.bases
         self.calls: list[Call] = []
         self.details: list[Detail] = []
+        self.restart = 0
         self.simulated = 0
         self.replayed = 0
+        L = loaded
+        self.ucols = [f"u{j}" for j in range(len(params))]
+        self.ppaths = [p.path for p in L.spec.params]
+        paths = ["call", "restart", "phase", "cand", "run", "scenario", "scheme", "v_max",
+                 "option", *self.ucols, *self.ppaths]
+        kinds = {"call": "int", "restart": "int", "phase": "str", "cand": "int", "run": "int",
+                 "scenario": "str", "scheme": "str", "v_max": "float", "option": "int",
+                 **dict.fromkeys(self.ucols, "float"),
+                 **{p.path: "int" if p.integer else "float" for p in L.spec.params}}
+        several = len(L.spec.scenarios) > 1
+        describe = {"name": L.name, "spec_file": L.src, "mode": "calibrate",
+                    "grid_paths": ["scenario", "scheme"] if several else ["scheme"],
+                    "param_paths": [p.path for p in params], "base": L.spec.scenarios[0],
+                    "spec_text": L.text if out is not None and plan_hash == L.hash else ""}
+        uses = {t.metric for t in L.spec.targets}
+        self.evals = Evaluations(self.bases, self.executor, plan_hash or L.hash, paths, kinds,
+                                 ["call", *self.ucols], out=out, describe=describe,
+                                 chunk_size=optimizer.chunk_size, u_cmd=U_CMD in uses,
+                                 allow_code_change=allow_code_change)
+        self._base_data = [scenario_dict(b) for b in self.bases]
+        # execution order: scenario by scenario, then candidate, then run
+        self._by_scen = [[r for r, run in enumerate(L.runs) if run.scenario == k]
+                         for k in range(len(self.bases))]
 
     def values(self, u: np.ndarray) -> dict[str, Any]:
         return {p.path: p.value(x) for p, x in zip(self.params, u, strict=True)}
@@ -460,56 +509,80 @@ class CalEvaluator:
                 return self.loaded._scen(p)
         return list(range(len(self.bases)))
 
-    def run(self, values: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, list[str]]:
-        """Every candidate on every target run: one :func:`simulate_batch`."""
+    def run(self, values: list[dict[str, Any]], U: np.ndarray,
+            phase: str) -> tuple[np.ndarray, np.ndarray]:
+        """Every candidate on every target run: ``(metrics (S, R, M), codes (S, R))``."""
         L = self.loaded
-        scs: list[Scenario] = []
-        bad: list[int] = []
-        for val in values:
-            allv = {**self.fixed, **val}
-            for run in L.runs:
-                ov = {p: x for p, x in allv.items() if run.scenario in self._param_scen(p)}
-                ov.update(run.overrides(L.variants))
-                try:
-                    scs.append(with_overrides(self.bases[run.scenario], ov, src="candidate"))
-                except ScenarioError:
-                    bad.append(len(scs))
-                    scs.append(self.bases[run.scenario])
-        br = simulate_batch(None, scenarios=scs, workers=self.workers, on_error="record")
-        self.simulated += len(scs)
-        S, D = len(values), len(L.runs)
-        met = np.array([[m.get(k, math.nan) for k in METRIC_NAMES] for m in br.metrics],
-                       dtype=float)
-        codes = np.array([st.code for st in br.status], dtype=np.int64)
-        names = [st.name for st in br.status]
-        for i in bad:
-            met[i] = math.nan
-            codes[i] = BUILD_FAILED
-            names[i] = "parameter refused"
-        return met.reshape(S, D, -1), codes.reshape(S, D), names
+        S, R = len(values), len(L.runs)
+        rows: dict[str, list[Any]] = {p: [] for p in self.evals.plan.paths}
+        ovs: list[dict[str, Any]] = []
+        groups: list[int] = []
+        where: list[tuple[int, int]] = []
+        for k, runs in enumerate(self._by_scen):
+            for s, val in enumerate(values):
+                allv = {**self.fixed, **val}
+                for r in runs:
+                    run = L.runs[r]
+                    ov = {p: x for p, x in allv.items() if run.scenario in self._param_scen(p)}
+                    ov.update(run.overrides(L.variants, ov, self._base_data[k]))
+                    ovs.append(ov)
+                    groups.append(k)
+                    where.append((s, r))
+                    for key, x in (("call", len(self.calls)), ("restart", self.restart),
+                                   ("phase", phase), ("cand", s), ("run", r),
+                                   ("scenario", L.spec.scenarios[k]), ("scheme", run.scheme),
+                                   ("v_max", ov.get("actuator.v_max", math.nan)),
+                                   ("option", run.option)):
+                        rows[key].append(x)
+                    for j, c in enumerate(self.ucols):
+                        rows[c].append(float(U[s, j]))
+                    for p in self.ppaths:
+                        rows[p].append(allv.get(p, math.nan))
+        met, codes, _status, rep = self.evals.run(rows, ovs, groups)
+        self.simulated += len(ovs) - rep
+        self.replayed += rep
+        out_m = np.full((S, R, met.shape[1]), math.nan)
+        out_c = np.zeros((S, R), dtype=np.int64)
+        for i, (s, r) in enumerate(where):
+            out_m[s, r], out_c[s, r] = met[i], codes[i]
+        return out_m, out_c
 
     def score(self, met: np.ndarray, codes: np.ndarray) -> tuple[Scores, Detail]:
         return score(self.loaded, met, codes)
 
+    def disorder(self, values: dict[str, Any]) -> int:
+        """How many neighbours of the ``ascending`` lists are not strictly increasing."""
+        allv = {**self.fixed, **values}
+        n = 0
+        for chain in self.loaded.spec.ascending:
+            xs = [float(allv[p]) if p in allv else float(get_path(self._base_data[0], p, "asc"))
+                  for p in chain]
+            n += sum(1 for a, b in itertools.pairwise(xs) if not a < b)
+        return n
+
     def __call__(self, U: np.ndarray, phase: str) -> Call:
         U = np.ascontiguousarray(np.clip(np.asarray(U, dtype=float), 0.0, 1.0))
-        k = len(self.calls)
         values = [self.values(u) for u in U]
-        got = self.store.read(k, U, len(self.loaded.runs)) if self.store is not None else None
-        if got is not None:
-            met, codes = got
-            self.replayed += met.shape[0] * met.shape[1]
-            replayed = True
-        else:
-            met, codes, status = self.run(values)
-            if self.store is not None:
-                self.store.write(k, phase, U, values, met, codes, status)
-            replayed = False
+        before = self.replayed
+        met, codes = self.run(values, U, phase)
         sc, det = self.score(met, codes)
-        call = Call(k, phase, U, [{**self.fixed, **v} for v in values], sc, replayed)
+        bad = np.array([self.disorder(v) for v in values], dtype=float)
+        if bad.any():  # an ordering the spec requires is broken: infeasible, ranked below
+            viol = sc.violation + bad
+            feas = sc.feasible & (bad == 0)
+            sc = Scores(sc.objective, viol, feas,
+                        np.where(feas, sc.objective, INFEASIBLE * (1.0 + viol)), sc.failures)
+        call = Call(len(self.calls), phase, U, [{**self.fixed, **v} for v in values], sc,
+                    self.replayed - before == codes.size, self.restart)
         self.calls.append(call)
         self.details.append(det)
         return call
+
+    def close(self) -> None:
+        """Release the results directory (and the executor this evaluator made)."""
+        self.evals.close()
+        if self._own:
+            self.executor.close()
 
     def best(self) -> tuple[dict[str, Any], float, np.ndarray, np.ndarray, int]:
         """Values, objective, target values, residuals and variant combo of the best."""
@@ -628,15 +701,7 @@ def _table_text(res: CalibrationResult) -> str:
 
 def calibrated_toml(loaded: LoadedCalibration, k: int, res: CalibrationResult) -> str:
     """Scenario ``k`` with the fitted values as ``{value, tag = "calibrated", note}``."""
-    base = loaded.bases[k]
-    data = _drop_none(scenario_dict(base))
-    for path, entry in base.provenance.items():
-        if entry.get("tag") in TAGS and path not in res.values:
-            try:
-                cur = get_path(data, path, "provenance")
-            except ValueError:
-                continue
-            set_path(data, path, {"value": cur, "tag": entry["tag"], "note": entry["note"]})
+    data = tagged_dict(loaded.bases[k], res.values)
     date = _dt.date.today().isoformat()
     for p in loaded.spec.params:
         if k not in loaded._scen(p):
@@ -679,19 +744,17 @@ def _plots(out: Path, loaded: LoadedCalibration, res: CalibrationResult) -> None
 
 
 # ----------------------------------------------------------------------------- public
-def _store(out: Path | None, loaded: LoadedCalibration, sub: str, params: list[Param],
-           extra: Any) -> Store | None:
-    if out is None:
-        return None
-    h = hashlib.sha256(json.dumps([loaded.hash, sub, extra], sort_keys=True,
-                                  default=repr).encode()).hexdigest()
-    key = SimpleNamespace(hash=h, name=f"{loaded.name}:{sub}", spec=SimpleNamespace(
-        vars=params), text=loaded.text if sub == "main" else "")
-    return Store(out if sub == "main" else out / "profiles" / sub, key)  # type: ignore[arg-type]
+def _sub_hash(loaded: LoadedCalibration, sub: str, extra: Any) -> str:
+    """Identity of the main search (``sub = "main"``: the spec's hash) or of a profile point."""
+    if sub == "main":
+        return loaded.hash
+    return hashlib.sha256(json.dumps([loaded.hash, sub, extra], sort_keys=True,
+                                     default=repr).encode()).hexdigest()
 
 
 def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = None, *,
-              plots: bool = True, profile: bool = True) -> CalibrationResult:
+              processes: int = 0, scheduler: Any = None, plots: bool = True,
+              profile: bool = True, allow_code_change: bool = False) -> CalibrationResult:
     """Fit the free parameters of a calibration spec to its published targets.
 
     Parameters
@@ -699,23 +762,47 @@ def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = No
     spec : path, shipped name, dict, CalibrationSpec or LoadedCalibration
     out : path, optional
         Results folder: ``calibrated.toml`` (and ``calibrated-<case>.toml`` per scenario),
-        ``table.txt``/``table.json``, ``profiles.png``, ``result.json``, the stored
-        evaluations (rerunning resumes).  Without it nothing is written.
-    workers : int, optional
-        Threads of each :func:`dynsurf.simulate_batch` call.
+        ``table.txt``/``table.json``, ``profiles.png``, ``result.json``, and the evaluations
+        as sweep results directories (``OUT`` for the main search, ``OUT/profiles/pI-J``
+        per profile point; rerunning resumes; ``dynsurf sweep --summary OUT``).  Without it
+        nothing is written.
+    workers, processes, scheduler, allow_code_change
+        Where the chunks run, and resuming rows of another dynsurf version, as in
+        :func:`dynsurf.tuning.tune.tune`.
     plots : bool
         Write ``profiles.png``.
     profile : bool
         Run the identifiability profile (``[profile] points`` per parameter).
+
+    Raises
+    ------
+    CalibrationError
+        A bad spec, a folder holding another calibration or rows of another code version,
+        or chunks that could not be computed (rerun to resume).
     """
-    t0 = time.perf_counter()
     L = load_calibration(spec)
+    with running(L.bases[0], workers, processes, scheduler, CalibrationError) as exe:
+        return _calibrate(L, out, exe, plots, profile, allow_code_change)
+
+
+def _calibrate(L: LoadedCalibration, out: str | Path | None, exe: Any, plots: bool,
+               profile: bool, allow: bool) -> CalibrationResult:
+    t0 = time.perf_counter()
     sp = L.spec
     outp = Path(out) if out is not None else None
     params = list(sp.params)
-    ev = CalEvaluator(L, params, sp.optimizer, store=_store(outp, L, "main", params, None),
-                      workers=workers)
-    optimise(ev)
+
+    def evaluator(sub: str, ps: list[Param], opt: Optimizer, fixed: dict[str, Any],
+                  extra: Any = None) -> CalEvaluator:
+        where = None if outp is None else (outp if sub == "main" else outp / "profiles" / sub)
+        return CalEvaluator(L, ps, opt, fixed=fixed, executor=exe, out=where,
+                            plan_hash=_sub_hash(L, sub, extra), allow_code_change=allow)
+
+    ev = evaluator("main", params, sp.optimizer, {})
+    try:
+        optimise(ev)
+    finally:
+        ev.close()
     values, obj, ours, res_best, combo = ev.best()
     evs = [ev]
     profiles: dict[str, list[dict[str, Any]]] = {}
@@ -724,22 +811,24 @@ def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = No
         pr = sp.profile
         popt = sp.optimizer.model_copy(update={"popsize": pr.popsize, "maxiter": pr.maxiter,
                                                "polish_maxiter": pr.polish_maxiter,
-                                               "polish": pr.polish_maxiter > 0})
+                                               "polish": pr.polish_maxiter > 0,
+                                               "restarts": 1})
         for i, p in enumerate(params):
             others = [q for q in params if q is not p]
             pts = []
             for j, u in enumerate(np.linspace(0.0, 1.0, pr.points)):
                 x = p.value(float(u))
-                store = _store(outp, L, f"p{i}-{j}", others, [p.path, x])
-                pev = CalEvaluator(L, others, popt, fixed={p.path: x}, store=store,
-                                   workers=workers)
-                if others:
-                    # the optimum's other values first: the polish then starts from the better
-                    # of it and the DE's best (optimise polishes from the best stored call)
-                    pev(np.array([[q.scaled(values[q.path]) for q in others]]), "seed")
-                    optimise(pev)
-                else:
-                    pev(np.zeros((1, 0)), "profile")
+                pev = evaluator(f"p{i}-{j}", others, popt, {p.path: x}, [p.path, x])
+                try:
+                    if others:
+                        # the optimum's other values first: the polish then starts from the
+                        # better of it and the DE's best (optimise polishes from the best call)
+                        pev(np.array([[q.scaled(values[q.path]) for q in others]]), "seed")
+                        optimise(pev)
+                    else:
+                        pev(np.zeros((1, 0)), "profile")
+                finally:
+                    pev.close()
                 pv, pobj, _po, pres, _pc = pev.best()
                 evs.append(pev)
                 prof_res.append(pres)
@@ -749,7 +838,7 @@ def calibrate(spec: Any, out: str | Path | None = None, workers: int | None = No
     # stability: the optimum at dt · factor
     fine = [with_overrides(b, {"simulation.dt": b.simulation.dt * sp.stability.dt_factor},
                            src="stability") for b in L.bases]
-    sev = CalEvaluator(L, [], sp.optimizer, fixed=values, workers=workers, bases=fine)
+    sev = CalEvaluator(L, [], sp.optimizer, fixed=values, executor=exe, bases=fine)
     sev(np.zeros((1, 0)), "stability")
     fobj = float(sev.calls[0].scores.objective[0])
     moved = not (math.isfinite(fobj) and abs(fobj - obj) <= sp.stability.threshold * max(
