@@ -722,11 +722,7 @@ def claims_text(claims: list[dict[str, Any]], finds: list[dict[str, Any]]) -> st
     lines = ["Claims of the paper (spec §2.1-2.2), checked numerically "
              f"(tie = within {100 * TIE_TOL:g} %):"]
     for c in claims:
-        vals = ", ".join(f"{k} = {_fv(v)}" for k, v in c["values"].items())
-        lines.append(f"  [{c['outcome']:^5}] {c['id']}: {c['claim']}")
-        lines.append(f"          test: {c['test']}; {vals}")
-        if c["note"]:
-            lines.append(f"          note: {c['note']}")
+        lines += claim_lines(c)
     lines.append("Findings of spec §2.3, reproduced:")
     for f in finds:
         vals = ", ".join(f"{k} = {_fv(v)}" for k, v in f["values"].items())
@@ -736,6 +732,7 @@ def claims_text(claims: list[dict[str, Any]], finds: list[dict[str, Any]]) -> st
 
 
 def _fv(v: Any) -> str:
+    """A claim's or finding's value as terminal text."""
     if v is None:
         return "—"
     if isinstance(v, float):
@@ -743,6 +740,16 @@ def _fv(v: Any) -> str:
             return "inf"
         return f"{v:.4g}"
     return str(v)
+
+
+def claim_lines(c: dict[str, Any]) -> list[str]:
+    """One checked claim (of either study) as terminal lines: verdict, claim, test, note."""
+    vals = ", ".join(f"{k} = {_fv(v)}" for k, v in c["values"].items())
+    lines = [f"  [{c['outcome']:^5}] {c['id']}: {c['claim']}",
+             f"          test: {c['test']}; {vals}"]
+    if c["note"]:
+        lines.append(f"          note: {c['note']}")
+    return lines
 
 
 # ----------------------------------------------------------------------------- figures

@@ -406,16 +406,12 @@ def check_claims(rows: list[dict[str, Any]], sc: Scenario | None = None
 
 def claims_text(claims: list[dict[str, Any]], quick: bool = False) -> str:
     """The claims and their verdicts as terminal text (``quick``: say the horizon was cut)."""
-    from dynsurf.studies.chen2016 import _fv
+    from dynsurf.studies.chen2016 import claim_lines
 
     lines = ["Claims of the paper (spec §3.8-3.9), checked numerically"
              + (" [QUICK MODE: verdicts not meaningful]:" if quick else ":")]
     for c in claims:
-        vals = ", ".join(f"{k} = {_fv(v)}" for k, v in c["values"].items())
-        lines.append(f"  [{c['outcome']:^5}] {c['id']}: {c['claim']}")
-        lines.append(f"          test: {c['test']}; {vals}")
-        if c["note"]:
-            lines.append(f"          note: {c['note']}")
+        lines += claim_lines(c)
     return "\n".join(lines)
 
 
