@@ -192,7 +192,7 @@ def test_a_file_with_several_errors_reports_all_of_them(tmp_path):
     assert "\n" not in msg and "more]" not in msg, msg
     assert msg.startswith(f"{path}: 6 errors: "), msg
     for part in ("field simulation.dt: Input should be greater than 0",
-                 "field simulation.solver: Input should be 'rk4' or 'adaptive'",
+                 "field simulation.solver: Input should be 'rk4', 'adaptive' or 'dopri5'",
                  "field actuator.v_max: Input should be a valid number",
                  "field controller.tau[0]: Input should be greater than 0",
                  "field controller.Gamma: missing required key",

@@ -15,6 +15,7 @@ import pytest
 
 import dynsurf as ds
 from conftest import linear_base_toml
+from dynsurf import metrics as M
 from dynsurf.sweeps import (
     SweepError,
     load_spec,
@@ -265,7 +266,11 @@ range = { start = 0.0, stop = 2.0, num = 3 }
            "plant.params.a2": rows["plant.params.a2"][i]})
     res = ds.simulate(sc)
     assert np.array_equal(ser["t"], res.t) and np.array_equal(ser["u"], res["u"])
-    assert rows["e.rms"][i] == res.metrics()["RMS_e"]
+    # a signal's summaries are computed from its recorded samples (the trapezoid rule of
+    # metrics.accumulate), not by the kernel's fourth-order online quadrature of RMS_e
+    offline = M.from_acc(M.accumulate(res.t, res["e"]), float(res.t[-1] - res.t[0]))
+    assert rows["e.rms"][i] == offline["rms"]
+    assert rows["e.rms"][i] == pytest.approx(res.metrics()["RMS_e"], rel=1e-4)
     capsys.readouterr()
     assert sweep_main(["--summary", str(out), "--metric", "e.max_abs"]) == 0
     printed = capsys.readouterr().out

@@ -379,12 +379,33 @@ class _SlotWriter:
         slots = self.slots[key]
         if slots is None:
             return None
+        if not self._values_allowed(ov):
+            return None  # the general path raises the value check's one-line error
         pk0, ks0 = self._base_packed()
         p = pk0.p.copy()
         for path, v in ov.items():
             p[slots[path]] = float(v)
         self.fast += 1
         return replace(pk0, p=p), ks0
+
+    def _values_allowed(self, ov: dict[str, Any]) -> bool:
+        """The value-dependent checks the schema runs on plant parameters (P1's input gain
+        ``b > 0`` at ``x0``, :func:`dynsurf.plants.analysis.check_input_gain`), without
+        re-validating the scenario: the plant is copied with the run's parameter values."""
+        plant = self.base.plant
+        if self.base.controller.type != "chen2016" or getattr(plant, "type", "") != "expr":
+            return True
+        params = {path.split(".", 2)[2]: float(v) for path, v in ov.items()
+                  if path.startswith("plant.params.")}
+        if not params:
+            return True
+        from dynsurf.plants.analysis import check_input_gain
+
+        try:
+            check_input_gain(plant.model_copy(update={"params": {**plant.params, **params}}))
+        except ValueError:
+            return False
+        return True
 
 
 def _same_layout(a: Packed, b: Packed) -> bool:
