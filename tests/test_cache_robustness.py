@@ -172,6 +172,7 @@ def _read_only_copy(src: Path, dst: Path) -> Path:
     return dst
 
 
+@pytest.mark.slow
 def test_read_only_home_falls_back_and_never_writes_into_the_package(sandbox: Sandbox) -> None:
     """Read-only HOME, no XDG_CACHE_HOME, a *writable* package: a per-user temp cache."""
     tmp = sandbox.base / "tmp_home"
@@ -189,6 +190,7 @@ def test_read_only_home_falls_back_and_never_writes_into_the_package(sandbox: Sa
     assert list(root.rglob("*.nbi")) and list((root / "plants").glob("plant_*.py"))
 
 
+@pytest.mark.slow
 def test_read_only_install_and_warm_read_only_cache_are_copied_once(sandbox: Sandbox,
                                                                      warm: Warm) -> None:
     """Read-only package and a complete read-only cache: copied to the temp fallback, warm."""
@@ -230,6 +232,7 @@ def test_nothing_writable_loads_the_read_only_cache_without_saving(sandbox: Sand
     assert list(tmp_ro.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_corrupt_entries_are_set_aside_and_rebuilt(sandbox: Sandbox) -> None:
     """A truncated .nbc and an empty .nbi: one warning, the run succeeds, entries rebuilt."""
     xdg, tmp = sandbox.base / "xdg_corrupt", sandbox.base / "tmp_corrupt"

@@ -508,6 +508,7 @@ def test_reproduce_all_reports_a_failed_study_and_exits_1(monkeypatch, capsys, t
         assert [r["study"] for r in csv.DictReader(fh)] == ["chen2016"]
 
 
+@pytest.mark.slow
 def test_reproduce_all_quick_runs_both_studies(tmp_path):
     """The real thing, shortened: both studies at once, tables in order, every figure."""
     from dynsurf.studies import liu2016

@@ -50,6 +50,7 @@ def _check(env: DSCEnv) -> None:
         check_env(env)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, mode", [("p1", "plant"), ("p1", "residual"), ("p2", "plant")])
 def test_check_env_passes(name, mode):
     sc = _smd() if name == "p1" else _mimo3(**{"simulation.Ts": 1e-3})
