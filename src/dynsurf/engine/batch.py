@@ -324,6 +324,9 @@ class _SlotWriter:
         self.ks0: KernelSettings | None = None
         self.slots: dict[frozenset[str], dict[str, int] | None] = {}
         self.fast = 0
+        #: (gain parameters, gain test, parameter order) of P1's input-gain check, built once
+        self.gain: tuple[set[str], Callable[[Sequence[float]], bool] | None, list[str]] | None \
+            = None
 
     def _base_packed(self) -> tuple[Packed, KernelSettings]:
         if self.pk0 is None:
@@ -389,23 +392,26 @@ class _SlotWriter:
         return replace(pk0, p=p), ks0
 
     def _values_allowed(self, ov: dict[str, Any]) -> bool:
-        """The value-dependent checks the schema runs on plant parameters (P1's input gain
-        ``b > 0`` at ``x0``, :func:`dynsurf.plants.analysis.check_input_gain`), without
-        re-validating the scenario: the plant is copied with the run's parameter values."""
-        plant = self.base.plant
-        if self.base.controller.type != "chen2016" or getattr(plant, "type", "") != "expr":
-            return True
-        params = {path.split(".", 2)[2]: float(v) for path, v in ov.items()
-                  if path.startswith("plant.params.")}
-        if not params:
-            return True
-        from dynsurf.plants.analysis import check_input_gain
+        """The value-dependent check the schema runs on plant parameters (P1's input gain
+        ``b > 0`` at ``x0``, :func:`dynsurf.plants.analysis.input_gain_test`), on the run's
+        values without re-validating the scenario; only when an overridden parameter enters
+        the gain."""
+        if self.gain is None:
+            plant = self.base.plant
+            if self.base.controller.type != "chen2016" or getattr(plant, "type", "") != "expr":
+                self.gain = (set(), None, [])
+            else:
+                from dynsurf.plants.analysis import input_gain_test
 
-        try:
-            check_input_gain(plant.model_copy(update={"params": {**plant.params, **params}}))
-        except ValueError:
-            return False
-        return True
+                names, ok = input_gain_test(plant)
+                self.gain = (set(names), ok, list(plant.params))
+        names, ok, order = self.gain
+        touched = {path[len("plant.params."):]: float(v) for path, v in ov.items()
+                   if path.startswith("plant.params.")}
+        if ok is None or not names.intersection(touched):
+            return True
+        base = self.base.plant.params
+        return ok([touched.get(n, base[n]) for n in order])
 
 
 def _same_layout(a: Packed, b: Packed) -> bool:

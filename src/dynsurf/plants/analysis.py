@@ -20,6 +20,7 @@ import json
 import os
 import tempfile
 import threading
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -200,6 +201,24 @@ def p1_program(plant: Any) -> PlantProgram:
                         label="expr plant (chen2016)")
 
 
+def input_gain_test(plant: Any) -> tuple[list[str], Callable[[Sequence[float]], bool]]:
+    """The parameters P1's input gain depends on, and a test ``ok(values)`` that the gain is
+    finite and positive at ``t = 0``, ``x = x0`` for parameter ``values`` (in the order of
+    ``plant.params``): the one evaluation behind :func:`check_input_gain`, reusable where the
+    values change run after run (batches) without re-validating the scenario."""
+    import math
+
+    res = analyse(plant, "chen2016")
+    fn = compiled_plant(plant, "chen2016")
+    x0 = list(plant.x0)
+
+    def ok(values: Sequence[float]) -> bool:
+        b = float(fn.evaluate(GAIN, 0.0, x0, [0.0], list(values), 1)[0])
+        return math.isfinite(b) and b > 0
+
+    return list(res.get("gain_params", [])), ok
+
+
 def check_input_gain(plant: Any) -> None:
     """Refuse parameter values that make P1's input gain ``b = ∂ż_n/∂v`` vanish at ``x0``.
 
@@ -212,17 +231,17 @@ def check_input_gain(plant: Any) -> None:
     ValueError
         One line naming the parameters the gain depends on.
     """
-    import math
-
-    res = analyse(plant, "chen2016")
-    fn = compiled_plant(plant, "chen2016")
-    b = float(fn.evaluate(GAIN, 0.0, plant.x0, [0.0], list(plant.params.values()), 1)[0])
-    if math.isfinite(b) and b > 0:
+    names, gain_ok = input_gain_test(plant)
+    if gain_ok(list(plant.params.values())):
         return
-    names = res.get("gain_params", [])
+    res = analyse(plant, "chen2016")
+    b = float(compiled_plant(plant, "chen2016").evaluate(
+        GAIN, 0.0, plant.x0, [0.0], list(plant.params.values()), 1)[0])
     field = (f"plant.params.{names[0]}" if len(names) == 1
              else f"plant.params ({', '.join(names)})" if names else "plant")
     vals = ", ".join(f"{n} = {plant.params[n]!r}" for n in names)
+    import math
+
     what = "not finite" if not math.isfinite(b) else ("zero" if b == 0 else "negative")
     raise ValueError(f"{field}: P1's input gain ∂ż{res['order']}/∂{plant.inputs[0]} = "
                      f"{res['input_gain']} is {what} ({b!r}) at x0"
