@@ -5,6 +5,7 @@ family compiles each of its functions once (no copies per literal flag)."""
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -83,3 +84,50 @@ def test_p1_family_functions_compile_once(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     counts = dict(line.split() for line in out.stdout.split("\n") if line.strip())
     assert counts == {"_evaluate": "1", "rhs": "1", "signals": "1", "isdsc_law": "1"}, counts
+
+
+def _outlined_pair():
+    """A caller of an ``njit_outline`` function and of an ``njit_norc`` one (fresh names)."""
+    from dynsurf.core.hot import njit_norc, njit_outline
+
+    def heavy(a, k):
+        s = 0.0
+        for i in range(a.size):
+            s += a[i] * k
+        return s
+
+    def light(a, k):
+        return a[0] + k
+
+    heavy.__qualname__ = "outline_heavy_probe"
+    light.__qualname__ = "outline_light_probe"
+    h = njit_outline(heavy)
+    li = njit_norc(light)
+
+    @njit
+    def caller(a):
+        return h(a, 2.0) + h(a, 3.0) + li(a, 1.0)
+
+    return caller, h
+
+
+def test_njit_outline_is_a_real_call_and_same_result():
+    from dynsurf.core.hot import out_of_line_names
+
+    caller, h = _outlined_pair()
+    a = np.arange(5.0)
+    assert caller(a) == 5.0 * 10.0 + 1.0  # 2·10 + 3·10 + (0 + 1)
+    assert any(n.endswith("outline_heavy_probe") for n in out_of_line_names())
+    ir = caller.inspect_llvm(caller.signatures[0])
+    heavy_defs = [ln for ln in ir.splitlines()
+                  if ln.startswith("define") and "outline_heavy_probe" in ln]
+    assert heavy_defs
+    for ln in heavy_defs:  # attributes inline or through their group ``#N``
+        groups = re.findall(r"#(\d+)", ln.split("{")[0])
+        attrs = ln + "".join(g for g in ir.splitlines()
+                             for n in groups if g.startswith(f"attributes #{n} "))
+        assert "noinline" in attrs and "alwaysinline" not in attrs
+    # the out-of-line function is called (twice), the force-inlined one is not
+    calls = [ln for ln in ir.splitlines() if " call " in ln and "outline_heavy_probe" in ln]
+    assert len(calls) >= 2
+    assert not [ln for ln in ir.splitlines() if " call " in ln and "outline_light_probe" in ln]

@@ -37,6 +37,9 @@ if TYPE_CHECKING:  # pragma: no cover
 
 #: Studies ``dynsurf reproduce`` knows, in the order ``all`` runs them.
 STUDIES = ("chen2016", "liu2016")
+#: ``dynsurf precompile --target`` choices (dynsurf.engine.precompile.TARGETS; not imported
+#: here so that ``dynsurf --help`` stays light)
+PRECOMPILE_TARGETS = ("rk4", "dopri5", "realtime")
 #: Set to 1 to run ``reproduce`` in quick (test) mode, like the hidden ``--quick`` flag.
 QUICK_ENV = "DYNSURF_QUICK"
 
@@ -149,6 +152,17 @@ def build_parser() -> argparse.ArgumentParser:
                      help="test mode: horizons cut short, numbers not meaningful (also "
                           f"${QUICK_ENV}=1)")
     _add_output_options(rep)
+
+    pre = sub.add_parser("precompile", help="compile the step loops into the cache now "
+                                            "(once per install: later runs start warm)")
+    pre.add_argument("families", nargs="*", metavar="FAMILY",
+                     help="closed-loop families (default: all: chen2016 liu2016)")
+    pre.add_argument("--target", dest="targets", action="append", default=None,
+                     choices=PRECOMPILE_TARGETS,
+                     help="what to compile: rk4 (the default; what run, reproduce, sweeps and "
+                          "tuning use), dopri5, realtime; repeatable")
+    pre.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
+                     help="processes at once (default: the cores this process may use)")
 
     from dynsurf.sweeps.cli import add_sweep_parser
 
@@ -521,6 +535,40 @@ def _reproduce_job(mod: Any, out: Path, options: dict[str, Any]) -> StudyJob:
     return job
 
 
+# ----------------------------------------------------------------------------- precompile
+def cmd_precompile(args: argparse.Namespace, stdout: TextIO) -> int:
+    """``dynsurf precompile``: one line per family and target; 1 if any failed."""
+    from dynsurf._numba_cache import cache_root
+    from dynsurf.engine.precompile import families, precompile
+    from dynsurf.scenarios.loader import suggest
+
+    known = families()
+    for f in args.families:
+        if f not in known:
+            hint = suggest(f, known)
+            raise CliError(f"unknown family {f!r} (known: {', '.join(known)}){hint}")
+
+    def line(r: Any) -> None:
+        what = f"{r.family} {r.target}"
+        if r.error is not None:
+            print(f"{what}: failed after {r.seconds:.1f} s: {r.error}", file=stdout)
+        elif r.cached:
+            print(f"{what}: already cached ({r.seconds:.1f} s to load)", file=stdout)
+        else:
+            print(f"{what}: compiled in {r.seconds:.1f} s", file=stdout)
+        stdout.flush()
+
+    t0 = time.perf_counter()
+    results = precompile(args.families or None, args.targets or ["rk4"], args.jobs,
+                         report=line)
+    try:
+        where = str(cache_root())
+    except OSError:
+        where = "none usable (compiled code is not kept)"
+    print(f"done in {time.perf_counter() - t0:.1f} s; cache: {where}", file=stdout)
+    return 1 if any(r.error is not None for r in results) else 0
+
+
 # ----------------------------------------------------------------------------- main
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``dynsurf`` command; returns the exit code."""
@@ -537,6 +585,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_list(stdout)
         if args.command == "run":
             return cmd_run(args, stdout)
+        if args.command == "precompile":
+            return cmd_precompile(args, stdout)
         if args.command in ("sweep", "tune", "calibrate", "report"):
             return args.func(args)
         return cmd_reproduce(args, stdout, stderr)

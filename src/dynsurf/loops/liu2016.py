@@ -50,7 +50,10 @@ The functions of ``t`` alone (references, performance function eq. 4) are kept p
 (``I_W_TIME``): a step has two distinct evaluation times after its first stage.  Diagonal-
 lattice networks use :func:`dynsurf.blocks.rbf.rbf_basis_lattice_at` (three ``exp`` per
 network instead of one per node, same values up to rounding), other layouts eq. 10 node by
-node.  The blocks' hot functions are force-inlined into the family's (``njit_norc``).
+node.  The blocks' hot functions are force-inlined into the family's (``njit_norc``);
+:func:`_evaluate` itself is one out-of-line function (``njit_outline``): its six inlined copies
+in the step loop were 12 s of the kernel's cold compile, while a call per evaluation costs
+nothing measurable against it (docs/performance.md, "Compile time").
 """
 
 from __future__ import annotations
@@ -90,7 +93,7 @@ from dynsurf.blocks.rbf import rbf_basis_at, rbf_basis_lattice_at, rbf_denominat
 from dynsurf.blocks.references import reference_at
 from dynsurf.core.fnptr import SF_D, SF_F, SF_G, call_plant
 from dynsurf.core.helpers import runtime_flag
-from dynsurf.core.hot import njit_norc
+from dynsurf.core.hot import njit_norc, njit_outline
 from dynsurf.core.layout import (
     BOUND_VIOLATION,
     DIVERGED,
@@ -184,7 +187,7 @@ def _stop(info: np.ndarray, code: int, t: float, index: float, value: float) -> 
     return code
 
 
-@njit_norc
+@njit_outline
 def _evaluate(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
               w: np.ndarray, dx: np.ndarray, use_held: bool, init: bool, jump: bool,
               info: np.ndarray) -> int:
