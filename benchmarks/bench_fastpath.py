@@ -37,6 +37,7 @@ import json
 import math
 import os
 import platform
+import resource
 import shutil
 import statistics
 import subprocess
@@ -144,10 +145,11 @@ def machine() -> dict[str, Any]:
     return info
 
 
-def b1_scenario(dt: float = B1_DT) -> ds.Scenario:
-    """P1 spring-mass-damper case 1, S1, 5 s, at step ``dt``."""
+def b1_scenario(dt: float = B1_DT, locate: bool = False) -> ds.Scenario:
+    """P1 spring-mass-damper case 1, S1, 5 s, at step ``dt`` (kinks located or not)."""
     return ds.scenario("chen2016/smd-case1").with_(**{"simulation.dt": dt,
-                                                     "simulation.t_final": 5.0})
+                                                     "simulation.t_final": 5.0,
+                                                     "simulation.locate_kinks": locate})
 
 
 def rel(a: float, b: float) -> float:
@@ -306,46 +308,67 @@ def control_run(loop: Loop, sys_: Any, rtol: float, t_eval: np.ndarray) -> float
 
 
 # ----------------------------------------------------------------------------- B1
-def b1_accuracy() -> dict[str, Any]:
-    """The converged reference, the dt scan (dynsurf RK4) and the step chosen by the rule."""
-    ref = ds.simulate(b1_scenario(REF_DT)).metrics()["IAE"]
-    ref2 = ds.simulate(b1_scenario(REF_DT / 2)).metrics()["IAE"]
+def _dt_scan(ref: float, locate: bool) -> tuple[dict[str, Any], float | None]:
     scan = {}
     for dt in B1_DT_SCAN:
-        m = ds.simulate(b1_scenario(dt), on_failure="ignore").metrics()
+        m = ds.simulate(b1_scenario(dt, locate), on_failure="ignore").metrics()
         scan[f"{dt:g}"] = {"IAE": m["IAE"], "rel_err": rel(m["IAE"], ref)}
-    dt = loosest_ok(B1_DT_SCAN, [scan[f"{d:g}"]["rel_err"] for d in B1_DT_SCAN], TARGET_REL)
+    return scan, loosest_ok(B1_DT_SCAN, [scan[f"{d:g}"]["rel_err"] for d in B1_DT_SCAN],
+                            TARGET_REL)
+
+
+def b1_accuracy() -> dict[str, Any]:
+    """The converged reference and, for RK4 with and without kink location, the dt scan and the
+    step chosen by the rule; the headline setting is the one with fewer steps."""
+    ref = ds.simulate(b1_scenario(REF_DT)).metrics()["IAE"]
+    ref2 = ds.simulate(b1_scenario(REF_DT / 2)).metrics()["IAE"]
+    scan, dt_plain = _dt_scan(ref, False)
+    scan_k, dt_k = _dt_scan(ref, True)
     adaptive = ds.simulate(b1_scenario(REF_DT).with_(**{
         "simulation.solver": "adaptive", "simulation.method": "DOP853",
         "simulation.rtol": 1e-12, "simulation.atol": 1e-14}), on_failure="ignore")
-    dt = dt if dt is not None else min(B1_DT_SCAN)
+    dt_plain = dt_plain if dt_plain is not None else min(B1_DT_SCAN)
+    dt_k = dt_k if dt_k is not None else min(B1_DT_SCAN)
+    locate = dt_k > dt_plain
+    dt = dt_k if locate else dt_plain
+    chosen = scan_k if locate else scan
     return {"reference": {"method": f"dynsurf RK4 dt={REF_DT:g}", "IAE": ref,
                           "rel_change_at_half_dt": rel(ref2, ref),
                           "DOP853_rtol1e-12_IAE": adaptive.metrics()["IAE"],
                           "DOP853_rel_diff": rel(adaptive.metrics()["IAE"], ref)},
-            "dt_scan": scan, "dt": dt, "rel_err": scan[f"{dt:g}"]["rel_err"],
-            "rule": f"loosest dt from which every finer scanned dt has rel err <= {TARGET_REL:g}"}
+            "dt_scan": scan, "dt_scan_kinks_located": scan_k,
+            "dt_plain": dt_plain, "dt_kinks_located": dt_k,
+            "dt": dt, "locate_kinks": locate, "rel_err": chosen[f"{dt:g}"]["rel_err"],
+            "rule": f"loosest dt from which every finer scanned dt has rel err <= {TARGET_REL:g}; "
+                    "the headline is the setting (kinks located or not) with the larger dt"}
 
 
 def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
     acc = b1_accuracy()
     ref = acc["reference"]["IAE"]
     dt = acc["dt"]
-    sc = b1_scenario(dt)
+    sc = b1_scenario(dt, acc["locate_kinks"])
     out: dict[str, Any] = {"accuracy": acc, "lines": {}}
-    # dynsurf
-    kern: list[float] = []
+    # dynsurf: the headline setting, then the other one at its own dt (same rule)
+    other = b1_scenario(acc["dt_plain"], False) if acc["locate_kinks"] else None
+    for label, s_ in (("dynsurf", sc), ("dynsurf, kinks not located", other)):
+        if s_ is None:
+            continue
+        kern: list[float] = []
 
-    def one() -> None:
-        kern.append(ds.simulate(sc, record=False).settings["wall_time_s"])
+        def one(s_: ds.Scenario = s_, kern: list[float] = kern) -> None:
+            kern.append(ds.simulate(s_, record=False).settings["wall_time_s"])
 
-    line = timed(one, repeats, warmup=3)
-    kern_med = statistics.median(kern[-repeats:])
-    iae = ds.simulate(sc).metrics()["IAE"]
-    out["lines"]["dynsurf"] = {**line, "kernel_median_s": kern_med, "IAE": iae,
-                               "rel_err": rel(iae, ref), "steps": sc.simulation.n_steps,
-                               "ns_per_step_kernel": kern_med / sc.simulation.n_steps * 1e9,
-                               "what": f"ds.simulate(record=False), RK4 dt={dt:g}"}
+        line = timed(one, repeats, warmup=3)
+        kern_med = statistics.median(kern[-repeats:])
+        iae = ds.simulate(s_).metrics()["IAE"]
+        loc = s_.simulation.locate_kinks
+        out["lines"][label] = {
+            **line, "kernel_median_s": kern_med, "IAE": iae, "rel_err": rel(iae, ref),
+            "steps": s_.simulation.n_steps,
+            "ns_per_step_kernel": kern_med / s_.simulation.n_steps * 1e9,
+            "what": f"ds.simulate(record=False), RK4 dt={s_.simulation.dt:g}"
+                    + (", kinks located" if loc else "")}
     out["lines"]["dynsurf (record=True)"] = {
         **timed(lambda: ds.simulate(sc), repeats, warmup=1), "IAE": iae,
         "rel_err": rel(iae, ref), "what": "ds.simulate(record=True): all signals kept"}
@@ -413,6 +436,16 @@ def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- B2
+def _b1_setting(res: dict[str, Any], stored: Path) -> tuple[float, bool]:
+    """B1's chosen ``(dt, locate_kinks)``: from this run's B1, else from the stored results."""
+    acc = res.get("B1", {}).get("accuracy")
+    if acc is None and stored.exists():
+        acc = json.loads(stored.read_text()).get("B1", {}).get("accuracy")
+    if not acc:
+        return B1_DT, False
+    return float(acc["dt"]), bool(acc.get("locate_kinks", False))
+
+
 B2_DRAWS = {p: ("rel_uniform", -0.3, 0.3)
             for p in ("plant.params.m", "plant.params.c", "plant.params.k")}
 
@@ -443,14 +476,15 @@ def _b2_once(base: ds.Scenario, n: int, seed: int, workers: int,
                           float(np.nanmax(br.metric("IAE")))]}
 
 
-def b2(n: int, repeats: int, workers: int | None, dt: float = B1_DT) -> dict[str, Any]:
+def b2(n: int, repeats: int, workers: int | None, dt: float = B1_DT,
+       locate: bool = False) -> dict[str, Any]:
     """B2 with 2 workers and with 1, taken alternately, plus the general path once each.
 
     The 2-thread speedup is the ratio of wall minima of the two settings taken back to back;
     on a machine shared with other jobs it measures the cores this process got, so the load
     and the CPU time per run are stored with it.
     """
-    base = b1_scenario(dt)
+    base = b1_scenario(dt, locate)
     nw = workers or 2
     ds.monte_carlo(base, B2_DRAWS, n=8, seed=0, workers=nw)  # compile/load outside timing
     runs: dict[str, list[dict[str, Any]]] = {f"{nw} workers": [], "1 worker": []}
@@ -458,7 +492,7 @@ def b2(n: int, repeats: int, workers: int | None, dt: float = B1_DT) -> dict[str
         runs[f"{nw} workers"].append(_b2_once(base, n, r, nw))
         runs["1 worker"].append(_b2_once(base, n, r, 1))
     runs[f"{nw} workers, general path"] = [_b2_once(base, n, 0, nw, general=True)]
-    out: dict[str, Any] = {"runs": n, "dt": dt, "workers": nw,
+    out: dict[str, Any] = {"runs": n, "dt": dt, "locate_kinks": locate, "workers": nw,
                            "what": "ds.simulate_batch, m, c, k ~ nominal·(1 + U(−0.3, 0.3)), "
                                    "record=False (overrides drawn beforehand)"}
     for name, rs in runs.items():
@@ -605,10 +639,55 @@ _FIRST = {
           "on_failure='ignore')",
 }
 _FIRST_CHILD = ("import time, resource, json; t0 = time.perf_counter(); import dynsurf as ds; "
-                "t1 = time.perf_counter(); r0 = resource.getrusage(resource.RUSAGE_SELF); {run}; "
+                "t1 = time.perf_counter(); import sys; sys.path.insert(0, {here!r}); "
+                "import bench_fastpath as bf; rec = bf.CompileRecorder(); "
+                "ta = time.perf_counter(); "
+                "r0 = resource.getrusage(resource.RUSAGE_SELF); {run}; "
                 "t2 = time.perf_counter(); r1 = resource.getrusage(resource.RUSAGE_SELF); "
-                "print(json.dumps({{'import_s': t1 - t0, 'first_result_s': t2 - t1, "
-                "'first_result_cpu_s': r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime}}))")
+                "print(json.dumps({{'import_s': t1 - t0, 'first_result_s': t2 - ta, "
+                "'first_result_cpu_s': r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime, "
+                "**rec.summary()}}))")
+
+
+class CompileRecorder:
+    """Exclusive wall time of every numba compilation in this process (``numba:compile`` events).
+
+    A compilation that triggers others (a caller's type inference compiles its callees) is
+    charged only its own time, so the entries add up to the total.
+    """
+
+    def __init__(self) -> None:
+        from numba.core import event
+
+        self.by_name: dict[str, float] = {}
+        self.count: dict[str, int] = {}
+        self._stack: list[list[Any]] = []
+        rec = self
+
+        class _L(event.Listener):
+            def on_start(self, ev: Any) -> None:
+                now = time.perf_counter()
+                if rec._stack:
+                    rec._stack[-1][1] += now - rec._stack[-1][2]
+                rec._stack.append([ev.data["dispatcher"].py_func.__qualname__, 0.0, now])
+
+            def on_end(self, ev: Any) -> None:
+                now = time.perf_counter()
+                name, acc, start = rec._stack.pop()
+                rec.by_name[name] = rec.by_name.get(name, 0.0) + acc + now - start
+                rec.count[name] = rec.count.get(name, 0) + 1
+                if rec._stack:
+                    rec._stack[-1][2] = now
+
+        event.register("numba:compile", _L())
+
+    def summary(self, top: int = 12) -> dict[str, Any]:
+        """Total, the kernel's own share, the number of functions and the ``top`` largest."""
+        kernel = sum(v for k, v in self.by_name.items() if k.startswith("run_kernel_"))
+        order = sorted(self.by_name.items(), key=lambda kv: -kv[1])
+        return {"numba_compile_s": sum(self.by_name.values()), "kernel_own_s": kernel,
+                "functions_compiled": len(self.by_name),
+                "top_functions": [{"name": k, "s": v} for k, v in order[:top]]}
 
 
 def compile_per_family(repeats: int) -> dict[str, Any]:
@@ -617,28 +696,61 @@ def compile_per_family(repeats: int) -> dict[str, Any]:
     ``first_result_s`` is the wall time from after ``import dynsurf`` to the first result
     (compilation of that family's kernel included), ``first_result_cpu_s`` its CPU time (the
     number to compare on a shared machine); one family per process, so neither pays for the
-    other.
+    other.  Each run also records the exclusive compile time of every compiled function
+    (:class:`CompileRecorder`).  Then ``precompile``: ``dynsurf precompile`` into an empty
+    cache (both families in parallel processes; wall time, and the CPU time of its workers),
+    and the first result per family in a fresh interpreter afterwards.
     """
     out: dict[str, Any] = {"what": "fresh process, XDG_CACHE_HOME and NUMBA_CACHE_DIR empty; "
                                    "a 0.01 s run of the family's first scenario"}
+    here = str(Path(__file__).resolve().parent)
     for fam, run in _FIRST.items():
         rows = []
         for _ in range(repeats):
             with tempfile.TemporaryDirectory() as tmp:
                 env = dict(os.environ, XDG_CACHE_HOME=tmp, NUMBA_CACHE_DIR=str(Path(tmp) / "nb"))
-                load0 = os.getloadavg()[0]
-                p = subprocess.run([sys.executable, "-c", _FIRST_CHILD.format(run=run)],
-                                   capture_output=True, text=True, env=env, check=False,
-                                   timeout=1800)
-                if p.returncode != 0:
-                    return {**out, "error": p.stderr[-500:]}
-                rows.append({**json.loads(p.stdout.strip().splitlines()[-1]),
-                             "load1_before_after": [load0, os.getloadavg()[0]]})
+                rows.append(_first_result(fam, run, here, env))
+                if "error" in rows[-1]:
+                    return {**out, "error": rows[-1]["error"]}
         out[fam] = {"first_result_min_s": min(r["first_result_s"] for r in rows),
                     "first_result_cpu_median_s": statistics.median(
                         r["first_result_cpu_s"] for r in rows),
+                    "kernel_own_median_s": statistics.median(r["kernel_own_s"] for r in rows),
+                    "numba_compile_median_s": statistics.median(
+                        r["numba_compile_s"] for r in rows),
                     "all": rows}
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, XDG_CACHE_HOME=tmp, NUMBA_CACHE_DIR=str(Path(tmp) / "nb"))
+        exe = shutil.which("dynsurf")
+        cmd = [exe] if exe else [sys.executable, "-m", "dynsurf.cli"]
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        load0 = os.getloadavg()[0]
+        t0 = time.perf_counter()
+        p = subprocess.run([*cmd, "precompile"], capture_output=True, text=True, env=env,
+                           check=False, timeout=3600)
+        wall = time.perf_counter() - t0
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if p.returncode != 0:
+            return {**out, "error": p.stdout[-300:] + p.stderr[-300:]}
+        pre: dict[str, Any] = {
+            "command": "dynsurf precompile", "wall_s": wall,
+            "cpu_s": r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime,
+            "lines": p.stdout.strip().splitlines(), "load1_before_after": [load0,
+                                                                           os.getloadavg()[0]]}
+        for fam, run in _FIRST.items():
+            pre[f"{fam}_first_result_after"] = _first_result(fam, run, here, env)
+        out["precompile"] = pre
     return out
+
+
+def _first_result(fam: str, run: str, here: str, env: dict[str, str]) -> dict[str, Any]:
+    load0 = os.getloadavg()[0]
+    p = subprocess.run([sys.executable, "-c", _FIRST_CHILD.format(run=run, here=here)],
+                       capture_output=True, text=True, env=env, check=False, timeout=1800)
+    if p.returncode != 0:
+        return {"error": p.stderr[-500:]}
+    return {**json.loads(p.stdout.strip().splitlines()[-1]),
+            "load1_before_after": [load0, os.getloadavg()[0]]}
 
 
 # ----------------------------------------------------------------------------- profile
@@ -802,8 +914,7 @@ def main(argv: list[str] | None = None) -> int:
                                       with_control=not a.no_control)))
     if a.b2:
         todo.append(("B2", lambda: b2(a.mc_runs or (1000 if q else 10_000), 1 if q else 3,
-                                      a.workers, res.get("B1", {}).get("accuracy", {})
-                                      .get("dt", B1_DT))))
+                                      a.workers, *_b1_setting(res, RESULTS))))
     if a.b3:
         todo.append(("B3", lambda: b3(3 if q else 5)))
     if a.profile:

@@ -97,6 +97,8 @@ __all__ = [
     "chain_eval",
     "chain_layout",
     "chain_reset",
+    "chain_switching",
+    "switching_count",
 ]
 
 # ---- kind codes ---------------------------------------------------------------------------
@@ -137,6 +139,31 @@ _MODE_ODE = 1
 
 
 # ---- compiled functions ---------------------------------------------------------------------
+@njit_norc
+def _static_block(kind: int, x: float, p, po: int) -> float:
+    """Output of a block without memory (saturation, smooth saturation, dead zone) at ``x``."""
+    if kind == SATURATION:
+        # P1 eq. 2 with limits [lo, hi]: the comparisons of actuators.saturation, in order
+        lo = p[po]
+        hi = p[po + 1]
+        if x >= hi:
+            x = hi
+        elif x <= lo:
+            x = lo
+    elif kind == SMOOTH_SATURATION:
+        # P1 eq. 13 on each side: hi·tanh(x/hi) for x >= 0, (−lo)·tanh(x/(−lo)) below
+        x = smooth_saturation(x, p[po + 1] if x >= 0.0 else -p[po])
+    elif kind == DEAD_ZONE:
+        # non-symmetric dead zone: m_r(x − b_r) right of b_r, m_l(x − b_l) left of b_l
+        if x >= p[po + 3]:
+            x = p[po + 2] * (x - p[po + 3])
+        elif x <= p[po + 1]:
+            x = p[po] * (x - p[po + 1])
+        else:
+            x = 0.0
+    return x
+
+
 @njit_norc
 def chain_eval(x: float, h: float, jump: bool, p, ip, io: int, mem, mo: int, cand,
                co: int) -> tuple[float, int, float]:
@@ -180,17 +207,8 @@ def chain_eval(x: float, h: float, jump: bool, p, ip, io: int, mem, mo: int, can
         kind = ip[wb + B_KIND]
         po = ip[wb + B_POFF]
         mb = ip[wb + B_MOFF]
-        if kind == SATURATION:
-            # P1 eq. 2 with limits [lo, hi]: the comparisons of actuators.saturation, in order
-            lo = p[po]
-            hi = p[po + 1]
-            if x >= hi:
-                x = hi
-            elif x <= lo:
-                x = lo
-        elif kind == SMOOTH_SATURATION:
-            # P1 eq. 13 on each side: hi·tanh(x/hi) for x >= 0, (−lo)·tanh(x/(−lo)) below
-            x = smooth_saturation(x, p[po + 1] if x >= 0.0 else -p[po])
+        if kind == SATURATION or kind == SMOOTH_SATURATION or kind == DEAD_ZONE:
+            x = _static_block(kind, x, p, po)
         elif kind == BACKLASH:
             yk = mem[mo + mb]
             xk = mem[mo + mb + 1]
@@ -208,14 +226,6 @@ def chain_eval(x: float, h: float, jump: bool, p, ip, io: int, mem, mo: int, can
             cand[co + mb] = y
             cand[co + mb + 1] = x
             x = y
-        elif kind == DEAD_ZONE:
-            # non-symmetric dead zone: m_r(x − b_r) right of b_r, m_l(x − b_l) left of b_l
-            if x >= p[po + 3]:
-                x = p[po + 2] * (x - p[po + 3])
-            elif x <= p[po + 1]:
-                x = p[po] * (x - p[po + 1])
-            else:
-                x = 0.0
         elif kind == RATE_LIMIT:
             yk = mem[mo + mb]
             d = p[po] * max(h, 0.0)  # at most rate·h away from y_k
@@ -227,6 +237,61 @@ def chain_eval(x: float, h: float, jump: bool, p, ip, io: int, mem, mo: int, can
             x = yk if h <= 0.0 else x + (yk - x) * math.exp(-h / p[po])
             cand[co + mb] = x
     return x, OK, 0.0
+
+
+@njit_norc
+def chain_switching(x: float, p, ip, io: int, g, go: int) -> int:
+    """The switching functions of a chain of static blocks at the controller output ``x``.
+
+    A kink of the chain's output (a saturation reaching a limit, a dead zone's edge) is a sign
+    change of one of these continuous functions of the blocks' inputs: for a saturation
+    ``x − lo`` and ``x − hi``, for a dead zone ``x − b_l`` and ``x − b_r``, each at that block's
+    input; the smooth blocks have none.  The step loop locates these sign changes inside a step
+    (``simulation.locate_kinks``, docs/performance.md "B1"), so that RK4 integrates a smooth
+    right-hand side on each side.  Only chains without memory are located (the packers give
+    such chains :func:`switching_count` functions, every other chain none).
+
+    Parameters
+    ----------
+    x : float
+        Controller output (input of the first block).
+    p, ip : ndarray
+        Loop parameters and ints; the chain section of ``ip`` starts at ``io``.
+    io : int
+        Offset of the chain section in ``ip``.
+    g : ndarray of float64
+        Receives the values at ``g[go:]``, two per kinked block, in chain order.
+    go : int
+        Offset in ``g``.
+
+    Returns
+    -------
+    int
+        Number of values written.
+    """
+    k = go
+    nb = ip[io + CH_N]
+    for b in range(nb):
+        wb = io + 1 + CH_STRIDE * b
+        kind = ip[wb + B_KIND]
+        po = ip[wb + B_POFF]
+        if kind == SATURATION:  # limits lo, hi
+            g[k] = x - p[po]
+            g[k + 1] = x - p[po + 1]
+            k += 2
+        elif kind == DEAD_ZONE:  # edges b_l, b_r
+            g[k] = x - p[po + 1]
+            g[k + 1] = x - p[po + 3]
+            k += 2
+        x = _static_block(kind, x, p, po)
+    return k - go
+
+
+def switching_count(layout: ChainLayout) -> int:
+    """Number of switching functions of a chain (:func:`chain_switching`); 0 with memory."""
+    if layout.mem_size > 0:
+        return 0
+    return 2 * sum(1 for k in layout.kinds if k in ("saturation", "dead_zone"))
 
 
 @njit_norc

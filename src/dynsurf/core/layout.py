@@ -16,7 +16,8 @@ IP_CTRL_LO = 4  # controller states occupy x[lo:hi] (discretised in sampled mode
 IP_CTRL_HI = 5
 IP_NW = 6  # work-array size
 IP_PLANT_FN = 7  # address of the plant's compiled function (dynsurf.core.fnptr)
-IP_HEADER = 8
+IP_NSW = 8  # number of switching functions whose sign changes the kernel locates (0: none)
+IP_HEADER = 9
 
 # status codes, info = [code, time, index, value]
 OK = 0

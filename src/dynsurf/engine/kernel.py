@@ -34,12 +34,13 @@ import numpy as np
 from numba import njit
 
 from dynsurf.core.helpers import borrowed, runtime_flag
-from dynsurf.core.hot import njit_norc
+from dynsurf.core.hot import njit_norc, njit_outline
 from dynsurf.core.layout import (
     DIVERGED,
     IP_CTRL_HI,
     IP_CTRL_LO,
     IP_NSIG,
+    IP_NSW,
     IP_NW,
     OK,
 )
@@ -83,7 +84,12 @@ def _check(a: np.ndarray, bound: float, info: np.ndarray, t: float, signals: boo
 # The family functions and the sample step are bound per family by loop_functions(); these
 # placeholders only give the names a module-level meaning.
 fam_init = fam_rhs = fam_control = fam_step_end = fam_signals = _sample = _rk4 = None
-fam_stage_signals = None
+fam_stage_signals = fam_switching = _kink = None
+
+#: kink location (``simulation.locate_kinks``): the bracket of the crossing time is narrowed
+#: to this fraction of the step, in at most ``KINK_PROBES`` probes
+KINK_TOL = 1e-4
+KINK_PROBES = 16
 
 
 def _sample_src(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
@@ -153,6 +159,135 @@ def _rk4_src(t: float, dt: float, x: np.ndarray, m: np.ndarray, p: np.ndarray,
     return OK
 
 
+@njit_norc
+def _first_crossing(g_old: np.ndarray, g_new: np.ndarray, nsw: int) -> int:
+    """Index of the switching function whose sign change in the step comes first (−1: none).
+
+    "First" by the linear estimate of each crossing time; a sign is ``g > 0`` or not.
+    """
+    best = -1
+    best_s = 2.0
+    for i in range(nsw):
+        a = g_old[i]
+        b = g_new[i]
+        if (a > 0.0) != (b > 0.0):
+            s = a / (a - b) if a != b else 0.0
+            if s < best_s:
+                best_s = s
+                best = i
+    return best
+
+
+def _kink_src(t: float, dt: float, i_sw: int, x: np.ndarray, xp: np.ndarray, m: np.ndarray,
+              p: np.ndarray, ip: np.ndarray, w: np.ndarray, kk: np.ndarray, info: np.ndarray,
+              sig: np.ndarray, sig_prev: np.ndarray, sig_stage: np.ndarray,
+              metric_idx: np.ndarray, qv: np.ndarray, acc: np.ndarray, t_window: float,
+              g_old: np.ndarray, g_probe: np.ndarray, bound: float, ts: np.ndarray) -> int:
+    """Redo the step ``[t, t + dt]`` from ``xp`` split at the kink of switching function ``i_sw``.
+
+    The step was taken whole and the sign of ``g[i_sw]`` changed over it (a saturation reached
+    its limit, ...): the right-hand side is only continuous there, and RK4 across the kink is
+    first order in it.  The crossing time ``t + τ`` is bracketed by regula falsi (Illinois),
+    each probe a partial RK4 step from ``(t, xp)`` and the signals at its end, until the
+    bracket is below ``KINK_TOL·dt``; then two RK4 steps, ``[t, t + τ]`` and
+    ``[t + τ, t + dt]``, each over a smooth right-hand side.  The metrics of the first are
+    added here (``sig_prev`` then holds the signals at ``t + τ``); on return ``x``, ``sig`` and
+    ``qv`` hold the end of the second, and ``ts[0]`` its start, for the caller's accumulator.
+    One ``_rk4`` and one ``signals`` call site serve the probes and both parts, so the family
+    code is inlined once here.  A second kink in the same step is not located.
+    """
+    nx = x.size
+    lo = 0.0
+    hi = dt
+    glo = g_old[i_sw]
+    ghi = g_probe[i_sw]  # the caller put the whole step's end values here
+    side = 0
+    tau = dt
+    probes = 0
+    phase = 0  # 0: probing, 1: [t, t + τ], 2: [t + τ, t + dt]
+    while True:
+        if phase == 0:
+            tau = lo + (hi - lo) * (glo / (glo - ghi)) if glo != ghi else 0.5 * (lo + hi)
+            if not (lo < tau < hi):
+                tau = 0.5 * (lo + hi)
+            t_a = t
+            h = tau
+            src = xp
+        elif phase == 1:
+            t_a = t
+            h = tau
+            src = xp
+        else:
+            t_a = t + tau
+            h = dt - tau
+            src = x
+        st = _rk4(t_a, h, src, m, p, ip, w, kk, runtime_flag(False), info, sig_stage,
+                  metric_idx, qv)
+        if st != OK:
+            return st
+        xt = kk[4]
+        t_b = t + dt if phase == 2 else t_a + h
+        st = _check(xt, bound, info, t_b, runtime_flag(False))
+        if st != OK:
+            return st
+        st = fam_signals(t_b, xt, m, p, ip, sig, w, runtime_flag(False), info)
+        if st == OK:
+            st = _check(sig, bound, info, t_b, runtime_flag(True))
+        if st != OK:
+            return st
+        if phase == 0:
+            fam_switching(t_b, xt, m, p, ip, g_probe, w, info)
+            gp = g_probe[i_sw]
+            probes += 1
+            if (gp > 0.0) == (glo > 0.0):
+                lo = tau
+                glo = gp
+                if side == -1:
+                    ghi *= 0.5
+                side = -1
+            else:
+                hi = tau
+                ghi = gp
+                if side == 1:
+                    glo *= 0.5
+                side = 1
+            if hi - lo <= KINK_TOL * dt or probes >= KINK_PROBES:
+                tau = hi
+                phase = 1
+        elif phase == 1:
+            for j in range(nx):
+                x[j] = xt[j]
+            for j in range(metric_idx.size):
+                mi = metric_idx[j]
+                acc_step(acc[j], t, t + tau, sig_prev[mi], qv[0, j], qv[1, j], sig[mi],
+                         t_window)
+            for j in range(sig.size):
+                sig_prev[j] = sig[j]
+            phase = 2
+        else:
+            for j in range(nx):
+                x[j] = xt[j]
+            ts[0] = t + tau
+            return OK
+
+
+@njit_norc
+def _no_switching(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+                  g: np.ndarray, w: np.ndarray, info: np.ndarray) -> int:
+    """The switching functions of a family that has none."""
+    return 0
+
+
+def _no_kink_src(t: float, dt: float, i_sw: int, x: np.ndarray, xp: np.ndarray,
+                 m: np.ndarray, p: np.ndarray, ip: np.ndarray, w: np.ndarray, kk: np.ndarray,
+                 info: np.ndarray, sig: np.ndarray, sig_prev: np.ndarray,
+                 sig_stage: np.ndarray, metric_idx: np.ndarray, qv: np.ndarray,
+                 acc: np.ndarray, t_window: float, g_old: np.ndarray, g_probe: np.ndarray,
+                 bound: float, ts: np.ndarray) -> int:
+    """The kink step of a family without switching functions (never called: ``IP_NSW`` 0)."""
+    return OK
+
+
 def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray, t0: float,
                dt: float, n_steps: int, sampled: bool, ts_steps: int, rec_stride: int,
                record: bool, sig_rec: np.ndarray, metric_idx: np.ndarray, t_window: float,
@@ -200,6 +335,10 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
     own_s = np.zeros((3, nsig))
     own_k = np.empty((5, nx))
     own_q = np.zeros((2, metric_idx.size))
+    nsw = 0 if sampled else ip[IP_NSW]
+    own_g = np.zeros((2, max(nsw, 1)))
+    own_xp = np.empty(nx if nsw > 0 else 0)
+    own_ts = np.zeros(1)
     x = borrowed(own_x)
     m = borrowed(own_m)
     w = borrowed(own_w)
@@ -208,6 +347,10 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
     sig_stage = borrowed(own_s[2])
     qv = borrowed(own_q)
     kk = borrowed(own_k)
+    g_old = borrowed(own_g[0])
+    g_new = borrowed(own_g[1])
+    xp = borrowed(own_xp)
+    ts_acc = borrowed(own_ts)
     k1 = kk[0]
     xt = kk[4]
     p = borrowed(p)
@@ -234,6 +377,8 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
         return 0
     for j in range(metric_idx.size):
         acc_start(acc[j], sig[metric_idx[j]])
+    if nsw > 0:
+        fam_switching(t0, x, m, p, ip, g_old, w, info)
     if record:
         for j in range(nsig):
             sig_rec[0, j] = sig[j]
@@ -252,6 +397,9 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
         st = _check(xt, bound, info, t_new, runtime_flag(False))
         if st != OK:
             break
+        if nsw > 0:
+            for j in range(nx):
+                xp[j] = x[j]
         for j in range(nx):
             x[j] = xt[j]
         st = fam_step_end(t_new, x, m, p, ip, w, sampled, info)
@@ -264,10 +412,25 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
             st = _check(sig, bound, info, t_new, runtime_flag(True))
         if st != OK:
             break
+        t_acc = t
+        if nsw > 0:
+            fam_switching(t_new, x, m, p, ip, g_new, w, info)
+            i_sw = _first_crossing(g_old, g_new, nsw)
+            if i_sw >= 0:  # a kink inside the step: redo it split there
+                st = _kink(t, dt, i_sw, x, xp, m, p, ip, w, kk, info, sig, sig_prev,
+                           sig_stage, metric_idx, qv, acc, t_window, g_old, g_new, bound,
+                           ts_acc)
+                if st != OK:
+                    break
+                t_acc = ts_acc[0]
+                fam_switching(t_new, x, m, p, ip, g_new, w, info)
+            for j in range(nsw):
+                g_old[j] = g_new[j]
         done = k + 1
         for j in range(metric_idx.size):
             mi = metric_idx[j]
-            acc_step(acc[j], t, t_new, sig_prev[mi], qv[0, j], qv[1, j], sig[mi], t_window)
+            acc_step(acc[j], t_acc, t_new, sig_prev[mi], qv[0, j], qv[1, j], sig[mi],
+                     t_window)
         if record and done % rec_stride == 0:
             for j in range(nsig):
                 sig_rec[n_rec, j] = sig[j]
@@ -304,9 +467,16 @@ def loop_functions(tag: str, fam: Any) -> tuple[Callable[..., Any], Callable[...
                        fam_rhs=fam.rhs)
     rk4 = _function(_rk4_src, f"_rk4_{tag}", fam_rhs=fam.rhs,
                     fam_stage_signals=fam.stage_signals)
+    switching = getattr(fam, "switching", None)
+    if switching is None:
+        switching = _no_switching
+        kink = _function(_no_kink_src, f"_no_kink_{tag}")
+    else:
+        kink = _function(_kink_src, f"_kink_{tag}", fam_signals=fam.signals,
+                         fam_switching=switching, _rk4=rk4)
     return _function(_run_kernel_src, f"run_kernel_{tag}", fam_init=fam.init, fam_rhs=fam.rhs,
                      fam_step_end=fam.step_end, fam_signals=fam.signals, _sample=sample,
-                     _rk4=rk4), sample
+                     _rk4=rk4, fam_switching=switching, _kink=kink), sample
 
 
 def make_kernel(tag: str, fam: Any) -> Callable[..., int]:
@@ -316,8 +486,16 @@ def make_kernel(tag: str, fam: Any) -> Callable[..., int]:
     compiles the P2 loop.  The loop source is the single :func:`_run_kernel_src`.
     """
     py_kernel, py_sample = loop_functions(tag, fam)
-    py_kernel.__globals__["_sample"] = hot_helper(py_sample)
-    py_kernel.__globals__["_rk4"] = hot_helper(py_kernel.__globals__["_rk4"])
+    glb = py_kernel.__globals__
+    glb["_sample"] = hot_helper(py_sample)
+    rk4 = hot_helper(glb["_rk4"])
+    glb["_rk4"] = rk4
+    kink = glb["_kink"]
+    if "_rk4" in kink.__globals__:
+        kink.__globals__["_rk4"] = rk4
+    # the rarely taken kink step is one out-of-line function, so the kernel keeps one copy of
+    # the family code per call site it had before (docs/performance.md, "Compile time")
+    glb["_kink"] = njit_outline(kink)
     return njit(cache=True, nogil=True)(py_kernel)
 
 

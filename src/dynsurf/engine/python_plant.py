@@ -110,6 +110,7 @@ def interpreted_kernel(plant: PythonPlant) -> Callable[..., int]:
         step_end=chen2016.step_end,
         signals=_rebind(chen2016.signals, _evaluate=ev),
         stage_signals=chen2016.stage_signals,
+        switching=chen2016.switching,  # reads the work array only: no plant call
     )
     py_kernel, _ = kernel.loop_functions("python_plant", fam)
     return py_kernel

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from dynsurf.blocks.actuator_chain import chain_commit, chain_eval
+from dynsurf.blocks.actuator_chain import chain_commit, chain_eval, chain_switching
 from dynsurf.blocks.controller_chen2016 import isdsc_law
 from dynsurf.blocks.references import reference_at
 from dynsurf.core.fnptr import CANON, DERIV, call_plant
@@ -256,6 +256,20 @@ def signals(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarra
     for i in range(nxp):
         sig[o + i] = x[i]
     return int(info[0])
+
+
+@njit_norc
+def switching(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
+              g: np.ndarray, w: np.ndarray, info: np.ndarray) -> int:
+    """The actuator chain's switching functions at the evaluation the work array holds.
+
+    Read after :func:`signals` at ``(t, x)``: the chain's kinks as functions of the controller
+    output ``u`` (:func:`~dynsurf.blocks.actuator_chain.chain_switching`), which the step
+    loop locates with ``simulation.locate_kinks``.
+    """
+    n = small_index(ip[I_N])
+    q = small_index(ip[I_Q])
+    return chain_switching(w[4 * n + 4 + q], p, ip, small_index(ip[I_CHAIN]), g, 0)
 
 
 @njit_norc

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from dynsurf.blocks import references
-from dynsurf.blocks.actuator_chain import ChainLayout, chain_layout
+from dynsurf.blocks.actuator_chain import ChainLayout, chain_layout, switching_count
 from dynsurf.blocks.controller_chen2016 import SIGNAL_CODES, aux_size, cp_size, xc_size
 from dynsurf.core.layout import (
     FAMILY_CHEN2016,
@@ -18,6 +18,7 @@ from dynsurf.core.layout import (
     IP_HEADER,
     IP_NM,
     IP_NSIG,
+    IP_NSW,
     IP_NW,
     IP_NX,
     IP_PLANT_FN,
@@ -117,6 +118,9 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[Any, list[float], list[f
     ip[IP_CTRL_HI] = nx
     ip[IP_NW] = fam.work_size(n, q, nx, nxp, chain.mem_size)
     ip[IP_PLANT_FN] = getattr(plant_fn, "address", 0)
+    sim = sc.simulation
+    if sim.locate_kinks and sim.solver == "rk4" and sim.timing == "continuous":
+        ip[IP_NSW] = switching_count(chain)  # 0 for a chain with memory
     ip[IP_HEADER:fam.I_CODES] = [n, nxp, p_off, p_len, ref.kind, r_off, r_len, fam.I_CODES + q,
                                  int(ip[IP_NW]) - chain.mem_size, c_off, c_len, q,
                                  int(use_nn), int(c.robust_term), ref.function_address()]

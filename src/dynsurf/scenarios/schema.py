@@ -77,6 +77,11 @@ class Simulation(_Strict):
     t_window: NonNegFloat | None = Field(None, **_d(
         "start of the window of the windowed metrics (RMS over [t_window, T_f]); default: no "
         "window", "s"))
+    locate_kinks: bool = Field(False, **_d(
+        "solver = 'rk4', continuous timing: locate the kinks of a memoryless actuator chain "
+        "(a saturation reaching its limit, a dead zone's edge) inside a step and split the "
+        "step there, so that RK4 keeps its 4th order across them (a larger dt reaches the same "
+        "accuracy); other chains and families are stepped as without it"))
 
     @model_validator(mode="after")
     def _check(self) -> Simulation:
