@@ -13,6 +13,12 @@ family's ``stage_signals`` reads them from the evaluation the stage's ``rhs`` ju
 extra evaluation), and the accumulator applies the RK4 weights to them, splitting ``|x|`` at
 its sign changes inside the step (docs/performance.md, B1).
 
+Kinks (``simulation.locate_kinks``, continuous timing): a family with switching functions
+(``switching``: for P1 the saturation limits and dead-zone edges of a memoryless actuator
+chain) has them checked at every accepted step; when one changed sign the step is redone
+split at the crossing (:func:`_kink_src`), so each part integrates a smooth right-hand side
+and RK4 keeps its order.  The packer sets ``ip[IP_NSW]`` (0: nothing located).
+
 Speed (docs/performance.md).  The step loop allocates nothing: all per-run memory is
 allocated once before it.  numba counts references (atomic increments and decrements) for
 every array argument and every view at every call of a compiled function, which cost more
