@@ -31,7 +31,7 @@ def _make_njit_norc() -> Callable[[Any], Any]:
     needed.  ``forceinline`` lets LLVM inline them into their callers: an array argument is
     seven machine words, so the calls cost more than the arithmetic they carried.  No C
     callback wrapper is built (``no_cfunc_wrapper``): nothing takes these functions' addresses,
-    and the wrapper was about a tenth of their compile time.  ``_nrt`` is an internal numba
+    and building it is part of every such compile.  ``_nrt`` is an internal numba
     option: without it the decorator falls back to plain ``njit(cache=True)`` (slower, same
     results).
     """
@@ -46,8 +46,8 @@ def _install_noinline() -> bool:
 
     numba has no option for it: left to itself, LLVM inlines a family's law evaluation at
     each of its six call sites in the step loop (initial point, sample instant, RK4 stages,
-    step end, recorded point), which made the P2 kernel's LLVM optimisation and code
-    generation 12 s of its cold compile.  The hook wraps ``BaseContext.declare_function``
+    step end, recorded point), and the LLVM optimisation and code generation of those copies
+    dominated the P2 kernel's cold compile.  The hook wraps ``BaseContext.declare_function``
     (numba.core.base), which declares every compiled function in every module; a function
     whose ``(module, qualified name)`` is registered gets LLVM's ``noinline`` attribute.  If
     the hook cannot be installed (a numba without that method) nothing changes but compile

@@ -63,7 +63,8 @@ CACHE_SIZE = 5  # plus nx
 # reads its layout from ``ip`` once (_layout), as small_index values, and builds the views it
 # passes to the blocks with core.helpers.view: no negative-index wraparound, no slice clamping.
 # Unlike P2's, this family's _evaluate stays inlined (njit_norc): out of line (njit_outline) it
-# saved 1.7 s of the cold compile but cost about 15 % per step (docs/performance.md).
+# shortened the cold compile a little but made every step clearly slower, its evaluation being
+# short next to a call's cost (docs/performance.md, "Compile time").
 
 
 #: step memory: held control, time of the last accepted step, then the chain's memory

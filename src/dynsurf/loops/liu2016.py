@@ -52,7 +52,7 @@ lattice networks use :func:`dynsurf.blocks.rbf.rbf_basis_lattice_at` (three ``ex
 network instead of one per node, same values up to rounding), other layouts eq. 10 node by
 node.  The blocks' hot functions are force-inlined into the family's (``njit_norc``);
 :func:`_evaluate` itself is one out-of-line function (``njit_outline``): its six inlined copies
-in the step loop were 12 s of the kernel's cold compile, while a call per evaluation costs
+in the step loop dominated the kernel's cold compile, while a call per evaluation costs
 nothing measurable against it (docs/performance.md, "Compile time").
 """
 
