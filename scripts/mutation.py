@@ -9,7 +9,8 @@ Usage (from the repository root, with the test extras installed)::
     python scripts/mutation.py --json out.json # also write the results
 
 Each mutant is a (file, original text, mutated text) triple over ``src/dynsurf/blocks`` and
-``src/dynsurf/loops``: a sign, a coefficient or a routing in an equation.  The committed tree
+``src/dynsurf/loops`` (and the kernel's kink location): a sign, a coefficient or a routing in an
+equation.  The committed tree
 (``git archive HEAD``; ``--worktree``: the working tree) is snapshot once; for each mutant the
 snapshot is copied to a temporary folder, the mutant applied *to the copy only* (the repository is
 never edited, so it is safe while others use the tree), and the fast equation tests run there
@@ -139,6 +140,11 @@ MUTANTS: list[tuple[str, str, str, str]] = [
      "P2 regularised eq. 38: +ε_η"),
     ("blocks/controller_liu2016.py", "dx[dco + 2 * n - 1 + n - 1] += g[go + n - 1] * u",
      "dx[dco + 2 * n - 1 + n - 1] -= g[go + n - 1] * u", "P2 corrected eq. 42: +g_n u"),
+    ("blocks/actuator_chain.py", "g[k + 1] = x - p[po + 1]\n            k += 2\n        elif",
+     "g[k + 1] = x - p[po]\n            k += 2\n        elif",
+     "kink location: a saturation's upper limit not watched"),
+    ("engine/kernel.py", "            h = dt - tau\n", "            h = dt - 0.5 * tau\n",
+     "kink location: the step's second part too long"),
     ("blocks/rbf.py", "q = gaussian(big_c - 2.0 * b, denom)",
      "q = gaussian(big_c + 2.0 * b, denom)", "P2 eq. 10 lattice recurrence: upward ratio"),
     ("blocks/performance.py", "return decay + rho_inf, -l * decay",
@@ -161,7 +167,7 @@ MUTANTS: list[tuple[str, str, str, str]] = [
 FAST_TESTS = ["tests/test_equations_p1.py", "tests/test_equations_p2.py", "tests/blocks",
               "tests/test_liu2016_law.py", "tests/test_actuators.py",
               "tests/test_approximators.py", "tests/test_liu2016_rbf.py", "tests/test_plants.py",
-              "tests/test_pinned_studies.py"]
+              "tests/test_pinned_studies.py", "tests/test_kinks.py"]
 
 #: files whose mutants run the P2 equation tests first (a kill then costs one P2 compile);
 #: the same set of tests runs for every mutant, only the order differs (``-x`` stops early)

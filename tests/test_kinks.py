@@ -126,3 +126,20 @@ def test_interpreted_loop_locates_the_same_kinks():
     res_py = ds.simulate(sc, plant=ds.PythonPlant(f, order=2, x0=list(sc.plant.x0)))
     assert res_py.settings["engine"].startswith("interpreted")
     assert np.allclose(res_py.data, res.data, rtol=1e-12, atol=1e-12)
+
+
+def test_the_kink_step_is_compiled_only_when_used():
+    """Two variants of the loop: the plain one for runs without location, another with it."""
+    from dynsurf.engine import dispatch
+
+    plain = ds.scenario(SMD)
+    on = plain.with_(**{"simulation.locate_kinks": True})
+    k_plain = dispatch.kernel_for(pack(plain).ip)
+    k_on = dispatch.kernel_for(pack(on).ip)
+    assert k_plain is not k_on
+    assert k_plain.py_func.__qualname__ == "run_kernel_chen2016"
+    assert k_on.py_func.__qualname__ == "run_kernel_chen2016_kinks"
+    assert dispatch.kernel_for(pack(plain).ip[0]) is k_plain  # a family code: the plain loop
+    # the plain variant's kink branches are pruned at compile time (a constant global)
+    assert k_plain.py_func.__globals__["_LOCATE_KINKS"] is False
+    assert k_on.py_func.__globals__["_LOCATE_KINKS"] is True

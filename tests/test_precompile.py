@@ -25,6 +25,35 @@ def test_targets_and_families_are_what_the_cli_offers():
     assert families() == ["chen2016", "liu2016"]
 
 
+def test_kinks_target_only_for_families_that_locate_kinks(monkeypatch):
+    """``kinks`` is skipped for liu2016 (no switching functions): nothing to compile there."""
+    from dynsurf.engine import precompile as pc
+
+    seen = []
+    monkeypatch.setattr(pc, "_compile_one", None)  # never reached: checked before any work
+
+    class _Pool:
+        def __init__(self, *a, **k):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *a):
+            return False
+
+        def submit(self, fn, f, t):
+            seen.append((f, t))
+            fut = pc.cf.Future()
+            fut.set_result(pc.PrecompileResult(f, t, 0.0, True))
+            return fut
+
+    monkeypatch.setattr(pc.cf, "ProcessPoolExecutor", _Pool)
+    out = precompile(targets=["rk4", "kinks"])
+    assert seen == [("chen2016", "rk4"), ("liu2016", "rk4"), ("chen2016", "kinks")]
+    assert [(r.family, r.target) for r in out] == seen
+
+
 @pytest.mark.parametrize(("kw", "field"), [({"fams": ["chen2015"]}, "family"),
                                            ({"targets": ["rk5"]}, "target"),
                                            ({"jobs": 0}, "jobs")])

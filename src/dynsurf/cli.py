@@ -39,7 +39,7 @@ if TYPE_CHECKING:  # pragma: no cover
 STUDIES = ("chen2016", "liu2016")
 #: ``dynsurf precompile --target`` choices (dynsurf.engine.precompile.TARGETS; not imported
 #: here so that ``dynsurf --help`` stays light)
-PRECOMPILE_TARGETS = ("rk4", "dopri5", "realtime")
+PRECOMPILE_TARGETS = ("rk4", "kinks", "dopri5", "realtime")
 #: Set to 1 to run ``reproduce`` in quick (test) mode, like the hidden ``--quick`` flag.
 QUICK_ENV = "DYNSURF_QUICK"
 
@@ -160,7 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--target", dest="targets", action="append", default=None,
                      choices=PRECOMPILE_TARGETS,
                      help="what to compile: rk4 (the default; what run, reproduce, sweeps and "
-                          "tuning use), dopri5, realtime; repeatable")
+                          "tuning use), kinks (rk4 with simulation.locate_kinks), dopri5, "
+                          "realtime; repeatable")
     pre.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
                      help="processes at once (default: the cores this process may use)")
 

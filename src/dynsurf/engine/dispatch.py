@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from dynsurf.core.layout import FAMILY_CHEN2016, FAMILY_LIU2016, IP_FAMILY
+from dynsurf.core.layout import FAMILY_CHEN2016, FAMILY_LIU2016, IP_FAMILY, IP_NSW
 from dynsurf.engine.kernel import make_kernel
 
 #: family code → (tag, module with init, rhs, control, step_end, signals)
@@ -48,14 +48,24 @@ def tag(ip: np.ndarray | int) -> str:
     return FAMILIES[_code(ip)][0]
 
 
+def _kernel(code: int, kinks: bool = False) -> Any:
+    return _compiled_kernel(int(code), bool(kinks))
+
+
 @functools.cache
-def _kernel(code: int) -> Any:
-    return make_kernel(FAMILIES[code][0], family(code))
+def _compiled_kernel(code: int, kinks: bool) -> Any:
+    return make_kernel(FAMILIES[code][0], family(code), kinks)
 
 
 def kernel_for(ip: np.ndarray | int) -> Any:
-    """The compiled step loop of the family of ``ip`` (compiled on first call, then cached)."""
-    return _kernel(_code(ip))
+    """The compiled step loop of the family of ``ip`` (compiled on first call, then cached).
+
+    A layout with switching functions to locate (``ip[IP_NSW] > 0``, set by the packer for
+    ``simulation.locate_kinks``) gets the kink-locating variant of the loop; a family code
+    alone, or any other layout, the plain one.
+    """
+    kinks = np.ndim(ip) != 0 and int(np.asarray(ip)[IP_NSW]) > 0
+    return _kernel(_code(ip), kinks)
 
 
 def run_kernel(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray,

@@ -91,6 +91,7 @@ def _check(a: np.ndarray, bound: float, info: np.ndarray, t: float, signals: boo
 # placeholders only give the names a module-level meaning.
 fam_init = fam_rhs = fam_control = fam_step_end = fam_signals = _sample = _rk4 = None
 fam_stage_signals = fam_switching = _kink = None
+_LOCATE_KINKS = False  # bound per variant (loop_functions): a compile-time constant
 
 #: kink location (``simulation.locate_kinks``): the bracket of the crossing time is narrowed
 #: to this fraction of the step, in at most ``KINK_PROBES`` probes
@@ -341,10 +342,13 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
     own_s = np.zeros((3, nsig))
     own_k = np.empty((5, nx))
     own_q = np.zeros((2, metric_idx.size))
-    nsw = 0 if sampled else ip[IP_NSW]
-    own_g = np.zeros((2, max(nsw, 1)))
-    own_xp = np.empty(nx if nsw > 0 else 0)
-    own_ts = np.zeros(1)
+    nsw = 0
+    if _LOCATE_KINKS:  # a compile-time constant: the plain variant has none of these lines
+        if not sampled:
+            nsw = ip[IP_NSW]
+        own_g = np.zeros((2, max(nsw, 1)))
+        own_xp = np.empty(nx)
+        own_ts = np.zeros(1)
     x = borrowed(own_x)
     m = borrowed(own_m)
     w = borrowed(own_w)
@@ -353,10 +357,11 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
     sig_stage = borrowed(own_s[2])
     qv = borrowed(own_q)
     kk = borrowed(own_k)
-    g_old = borrowed(own_g[0])
-    g_new = borrowed(own_g[1])
-    xp = borrowed(own_xp)
-    ts_acc = borrowed(own_ts)
+    if _LOCATE_KINKS:
+        g_old = borrowed(own_g[0])
+        g_new = borrowed(own_g[1])
+        xp = borrowed(own_xp)
+        ts_acc = borrowed(own_ts)
     k1 = kk[0]
     xt = kk[4]
     p = borrowed(p)
@@ -383,8 +388,9 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
         return 0
     for j in range(metric_idx.size):
         acc_start(acc[j], sig[metric_idx[j]])
-    if nsw > 0:
-        fam_switching(t0, x, m, p, ip, g_old, w, info)
+    if _LOCATE_KINKS:
+        if nsw > 0:
+            fam_switching(t0, x, m, p, ip, g_old, w, info)
     if record:
         for j in range(nsig):
             sig_rec[0, j] = sig[j]
@@ -403,9 +409,10 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
         st = _check(xt, bound, info, t_new, runtime_flag(False))
         if st != OK:
             break
-        if nsw > 0:
-            for j in range(nx):
-                xp[j] = x[j]
+        if _LOCATE_KINKS:
+            if nsw > 0:
+                for j in range(nx):
+                    xp[j] = x[j]
         for j in range(nx):
             x[j] = xt[j]
         st = fam_step_end(t_new, x, m, p, ip, w, sampled, info)
@@ -419,19 +426,20 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
         if st != OK:
             break
         t_acc = t
-        if nsw > 0:
-            fam_switching(t_new, x, m, p, ip, g_new, w, info)
-            i_sw = _first_crossing(g_old, g_new, nsw)
-            if i_sw >= 0:  # a kink inside the step: redo it split there
-                st = _kink(t, dt, i_sw, x, xp, m, p, ip, w, kk, info, sig, sig_prev,
-                           sig_stage, metric_idx, qv, acc, t_window, g_old, g_new, bound,
-                           ts_acc)
-                if st != OK:
-                    break
-                t_acc = ts_acc[0]
+        if _LOCATE_KINKS:
+            if nsw > 0:
                 fam_switching(t_new, x, m, p, ip, g_new, w, info)
-            for j in range(nsw):
-                g_old[j] = g_new[j]
+                i_sw = _first_crossing(g_old, g_new, nsw)
+                if i_sw >= 0:  # a kink inside the step: redo it split there
+                    st = _kink(t, dt, i_sw, x, xp, m, p, ip, w, kk, info, sig, sig_prev,
+                               sig_stage, metric_idx, qv, acc, t_window, g_old, g_new, bound,
+                               ts_acc)
+                    if st != OK:
+                        break
+                    t_acc = ts_acc[0]
+                    fam_switching(t_new, x, m, p, ip, g_new, w, info)
+                for j in range(nsw):
+                    g_old[j] = g_new[j]
         done = k + 1
         for j in range(metric_idx.size):
             mi = metric_idx[j]
@@ -462,46 +470,55 @@ def _function(src: Callable[..., Any], name: str, **names: Any) -> _pytypes.Func
     return f
 
 
-def loop_functions(tag: str, fam: Any) -> tuple[Callable[..., Any], Callable[..., Any]]:
+def loop_functions(tag: str, fam: Any, kinks: bool = True,
+                   ) -> tuple[Callable[..., Any], Callable[..., Any]]:
     """Plain-Python ``(run_kernel, sample)`` of the step loop bound to a family's functions.
 
     ``fam`` has the six family functions ``init, rhs, control, step_end, signals,
-    stage_signals``.
-    :func:`make_kernel` compiles the result; Python plants run it interpreted.
+    stage_signals`` and optionally ``switching``.  With ``kinks=False`` (or a family without
+    ``switching``) the kink step is bound to a stub: the loop never locates kinks, and none of
+    the kink step's code is compiled.  :func:`make_kernel` compiles the result; Python plants
+    run it interpreted.
     """
     sample = _function(_sample_src, f"_sample_{tag}", fam_control=fam.control,
                        fam_rhs=fam.rhs)
     rk4 = _function(_rk4_src, f"_rk4_{tag}", fam_rhs=fam.rhs,
                     fam_stage_signals=fam.stage_signals)
-    switching = getattr(fam, "switching", None)
+    switching = getattr(fam, "switching", None) if kinks else None
     if switching is None:
         switching = _no_switching
         kink = _function(_no_kink_src, f"_no_kink_{tag}")
+        name = f"run_kernel_{tag}"
     else:
         kink = _function(_kink_src, f"_kink_{tag}", fam_signals=fam.signals,
                          fam_switching=switching, _rk4=rk4)
-    return _function(_run_kernel_src, f"run_kernel_{tag}", fam_init=fam.init, fam_rhs=fam.rhs,
+        name = f"run_kernel_{tag}_kinks"
+    return _function(_run_kernel_src, name, fam_init=fam.init, fam_rhs=fam.rhs,
                      fam_step_end=fam.step_end, fam_signals=fam.signals, _sample=sample,
-                     _rk4=rk4, fam_switching=switching, _kink=kink), sample
+                     _rk4=rk4, fam_switching=switching, _kink=kink,
+                     _LOCATE_KINKS=switching is not _no_switching), sample
 
 
-def make_kernel(tag: str, fam: Any) -> Callable[..., int]:
+def make_kernel(tag: str, fam: Any, kinks: bool = False) -> Callable[..., int]:
     """Compile the step loop for one closed-loop family (lazily, on first call).
 
     One kernel per family keeps each family's compile time to its own code: a P1 study never
-    compiles the P2 loop.  The loop source is the single :func:`_run_kernel_src`.
+    compiles the P2 loop.  ``kinks``: the variant that locates kinks (``ip[IP_NSW] > 0``,
+    :func:`dynsurf.engine.dispatch.kernel_for` picks it), its own compiled function, so runs
+    without ``simulation.locate_kinks`` never compile the kink step.  The loop source is the
+    single :func:`_run_kernel_src` for both.
     """
-    py_kernel, py_sample = loop_functions(tag, fam)
+    py_kernel, py_sample = loop_functions(tag, fam, kinks)
     glb = py_kernel.__globals__
     glb["_sample"] = hot_helper(py_sample)
     rk4 = hot_helper(glb["_rk4"])
     glb["_rk4"] = rk4
-    kink = glb["_kink"]
-    if "_rk4" in kink.__globals__:
+    if glb["_LOCATE_KINKS"]:
+        kink = glb["_kink"]
         kink.__globals__["_rk4"] = rk4
-    # the rarely taken kink step is one out-of-line function, so the kernel keeps one copy of
-    # the family code per call site it had before (docs/performance.md, "Compile time")
-    glb["_kink"] = njit_outline(kink)
+        # the rarely taken kink step is one out-of-line function, so the kernel keeps one copy
+        # of the family code per call site it had before (docs/performance.md, "Compile time")
+        glb["_kink"] = njit_outline(kink)
     return njit(cache=True, nogil=True)(py_kernel)
 
 

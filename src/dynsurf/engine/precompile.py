@@ -26,8 +26,10 @@ from dynsurf.engine.dispatch import FAMILIES
 
 __all__ = ["TARGETS", "PrecompileResult", "families", "precompile"]
 
-#: What can be compiled ahead: the fixed-step kernel, the adaptive kernel, the real-time driver.
-TARGETS = ("rk4", "dopri5", "realtime")
+#: What can be compiled ahead: the fixed-step kernel, its kink-locating variant
+#: (``simulation.locate_kinks``; families with switching functions only), the adaptive kernel,
+#: the real-time driver.
+TARGETS = ("rk4", "kinks", "dopri5", "realtime")
 
 
 def families() -> list[str]:
@@ -82,6 +84,10 @@ def _compile_one(family: str, target: str) -> PrecompileResult:
 
             Controller(sc).reset()
             cached = _hits(_driver(_code(family))) > 0
+        elif target == "kinks":
+            sc = sc.with_(**{"simulation.locate_kinks": True, "simulation.t_final": 2 * dt})
+            simulate(sc, record=False, on_failure="ignore")
+            cached = _kernel_cached(family, target)
         else:
             sc = sc.with_(**{"simulation.solver": target, "simulation.t_final": 2 * dt})
             simulate(sc, record=False, on_failure="ignore")
@@ -106,7 +112,14 @@ def _kernel_cached(family: str, target: str) -> bool:
         from dynsurf.engine.dopri import _KERNELS
 
         return _hits(_KERNELS[code]) > 0
-    return _hits(dispatch.kernel_for(code)) > 0
+    return _hits(dispatch._kernel(code, target == "kinks")) > 0
+
+
+def _locates_kinks(family: str) -> bool:
+    """Whether the family has switching functions (a kink-locating loop variant)."""
+    from dynsurf.engine import dispatch
+
+    return hasattr(dispatch.family(_code(family)), "switching")
 
 
 def _code(family: str) -> int:
@@ -125,7 +138,8 @@ def precompile(fams: Sequence[str] | None = None, targets: Sequence[str] = ("rk4
         Family tags (default: every family, :func:`families`).
     targets : sequence of str
         Among :data:`TARGETS` (default ``("rk4",)``: what ``dynsurf run`` and
-        ``dynsurf reproduce`` use).
+        ``dynsurf reproduce`` use).  ``"kinks"`` is skipped for a family without switching
+        functions (its loop has no kink-locating variant).
     jobs : int, optional
         Processes at once (default: the cores this process may use, at most the number of
         ``(family, target)`` pairs).
@@ -156,7 +170,8 @@ def precompile(fams: Sequence[str] | None = None, targets: Sequence[str] = ("rk4
     for t in targets:
         if t not in TARGETS:
             raise ValueError(f"target: {t!r} is not one of {', '.join(TARGETS)}")
-    pairs = [(f, t) for t in targets for f in fams]  # every family's rk4 first
+    pairs = [(f, t) for t in targets for f in fams  # every family's rk4 first
+             if t != "kinks" or _locates_kinks(f)]
     if jobs is None:
         jobs = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
             os.cpu_count() or 1)
