@@ -182,3 +182,22 @@ def test_same_expressions_share_one_compiled_function():
     fa, _ = _plant(a)
     fb, _ = _plant(b)
     assert fa is fb and fa.program.key() == fb.program.key()
+
+
+def test_compiled_plant_caller_equals_evaluate():
+    """The batches' fast repeated call gives what ``evaluate`` gives, call after call."""
+    import dynsurf as ds
+    from dynsurf.core.fnptr import DERIV, GAIN
+    from dynsurf.plants.analysis import compiled_plant
+
+    plant = ds.scenario("chen2016/smd-case1").plant
+    fn = compiled_plant(plant, "chen2016")
+    base = list(plant.params.values())
+    gain = fn.caller(GAIN, list(plant.x0), [0.0], len(base), 1)
+    deriv = fn.caller(DERIV, [0.3, -0.2], [1.5], len(base), 2)
+    for scale in (1.0, 0.5, -2.0, 3.0):
+        vals = [v * scale for v in base]
+        assert gain(0.0, vals).tolist() == fn.evaluate(GAIN, 0.0, list(plant.x0), [0.0],
+                                                       vals, 1).tolist()
+        assert deriv(0.7, vals).tolist() == fn.evaluate(DERIV, 0.7, [0.3, -0.2], [1.5],
+                                                        vals, 2).tolist()

@@ -209,11 +209,11 @@ def input_gain_test(plant: Any) -> tuple[list[str], Callable[[Sequence[float]], 
     import math
 
     res = analyse(plant, "chen2016")
-    fn = compiled_plant(plant, "chen2016")
-    x0 = list(plant.x0)
+    gain = compiled_plant(plant, "chen2016").caller(GAIN, list(plant.x0), [0.0],
+                                                     len(plant.params), 1)
 
     def ok(values: Sequence[float]) -> bool:
-        b = float(fn.evaluate(GAIN, 0.0, x0, [0.0], list(values), 1)[0])
+        b = float(gain(0.0, values)[0])
         return math.isfinite(b) and b > 0
 
     return list(res.get("gain_params", [])), ok

@@ -23,6 +23,7 @@ import os
 import sys
 import tempfile
 import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -114,6 +115,36 @@ class CompiledPlant:
         self._module.plant.ctypes(int(what), float(t), *(a.ctypes.data_as(ptr) for a in arrs),
                                   out.ctypes.data_as(ptr))
         return out[:n_out]
+
+    def caller(self, what: int, x: Any, u: Any, n_p: int, n_out: int,
+               ) -> Callable[[float, Sequence[float]], Any]:
+        """A repeated call at fixed ``x`` and ``u``: ``call(t, p_values) -> out``.
+
+        The buffers and their C pointers are made once, so a call costs the C call and the
+        copy of the parameter values (:meth:`evaluate` converts all four arrays every time).
+        The returned function owns its buffers: use it from one thread, and copy ``out`` if
+        it must outlive the next call.
+        """
+        import ctypes
+
+        import numpy as np
+
+        bufs = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1).copy() for a in (x, u)]
+        bufs = [b if b.size else np.zeros(1) for b in bufs]
+        pb = np.zeros(max(int(n_p), 1))
+        out = np.zeros(max(int(n_out), 1))
+        ptr = ctypes.POINTER(ctypes.c_double)
+        args = [a.ctypes.data_as(ptr) for a in (*bufs, pb, out)]
+        fn = self._module.plant.ctypes
+        code = int(what)
+
+        def call(t: float, p: Sequence[float]) -> Any:
+            pb[: len(p)] = p
+            fn(code, float(t), *args)
+            return out[:n_out]
+
+        call.buffers = (*bufs, pb, out)  # type: ignore[attr-defined]  # kept alive with it
+        return call
 
     def __repr__(self) -> str:
         return f"CompiledPlant({self.program.label!r}, key={self.program.key()})"
