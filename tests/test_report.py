@@ -195,6 +195,19 @@ def test_figures_are_inline_svg_with_unique_ids_and_nothing_external(out):
     assert "<script" not in page and "<link" not in page
 
 
+def test_studies_drawn_in_parallel_give_the_same_report(out, monkeypatch):
+    """The two studies' figures are drawn in forked processes; drawn here, the same bytes."""
+    from dynsurf.reports import collect, html
+    from dynsurf.studies import common
+
+    par = html.render(collect.reproduce_report(out, "cmd"))
+    monkeypatch.setattr(common, "can_fork", lambda: False)
+    seq = html.render(collect.reproduce_report(out, "cmd"))
+    when = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d[+-]\d\d:\d\d")  # provenance's clock
+    assert when.sub("T", par) == when.sub("T", seq)
+    assert "f1001-" in par  # the second study's own id range
+
+
 def test_every_parameter_of_a_run_is_in_the_report_with_its_tag(out):
     from dynsurf.scenarios.loader import load
 

@@ -529,12 +529,20 @@ def _scheme_of(path: Path, case: str) -> tuple[str, float]:
     return (m.group(1), float(m.group(2))) if m else (rest, math.nan)
 
 
+#: Figure ids of the i-th study of a reproduce report start at ``i·STUDY_UID_STRIDE + 1``, so
+#: each study's figures are numbered alone (and can be drawn in a process of their own)
+STUDY_UID_STRIDE = 1000
+
+
 def study_section(study_dir: Path, rows: list[dict[str, str]], uid: list[int],
-                  figures: bool = True, root: Path | None = None) -> Section:
+                  figures: bool = True, root: Path | None = None,
+                  drawn: list[Any] | Exception | None = None) -> Section:
     """Everything about one reproduced study (see the module docstring).
 
     ``root`` is the folder the report is written for (default: the study's parent); the
-    Markdown links figure files relative to it.
+    Markdown links figure files relative to it.  ``drawn``: the study's figures, already drawn
+    by :func:`draw_study_figures` (or the exception that stopped them); by default they are
+    drawn here.
     """
     root = study_dir.parent if root is None else root
     study = study_dir.name
@@ -570,7 +578,10 @@ def study_section(study_dir: Path, rows: list[dict[str, str]], uid: list[int],
 
         figs = Section(f"{study}-figures", "Figures")
         try:
-            drawn = study_figures.figures(study, runs, uid)
+            if drawn is None:
+                drawn = study_figures.figures(study, runs, uid)
+            elif isinstance(drawn, Exception):
+                raise drawn
             for f in drawn:  # the Markdown links the study's own file, where there is one
                 own = study_dir.parent / f.file if f.file else None
                 f.file = (os.path.relpath(own, root).replace(os.sep, "/")
@@ -634,11 +645,55 @@ def reproduce_report(d: Path, command: str | None, figures: bool = True) -> Repo
         rows = rows or read_rows(d.parent / "metrics.csv")
     rep = Report("dynsurf reproduce: " + ", ".join(s.name for s in studies), "reproduce",
                  str(d))
-    uid = [0]
-    for s in studies:
-        rep.sections.append(study_section(s, rows, uid, figures, root=d))
+    drawn: list[list[Any] | Exception | None] = [None] * len(studies)
+    if figures and len(studies) > 1:
+        drawn = list(_draw_in_parallel(studies, rows))
+    for i, s in enumerate(studies):
+        rep.sections.append(study_section(s, rows, [i * STUDY_UID_STRIDE], figures, root=d,
+                                          drawn=drawn[i]))
     rep.sections.append(provenance_section(command, d))
     return rep
+
+
+def draw_study_figures(study_dir: Path, rows: list[dict[str, str]], index: int,
+                       ) -> list[Any] | Exception:
+    """The figures of the ``index``-th study of a report (ids from its own uid range), or the
+    exception that stopped them; what :func:`study_section` draws itself without ``drawn``."""
+    from dynsurf.reports import study_figures
+
+    study = study_dir.name
+    runs = in_plan_order(_runs(study_dir), [r for r in rows if r.get("study") == study])
+    try:
+        return study_figures.figures(study, runs, [index * STUDY_UID_STRIDE])
+    except Exception as err:  # noqa: BLE001 - reported in the section, as when drawn there
+        return err
+
+
+def _draw_in_parallel(studies: list[Path], rows: list[dict[str, str]],
+                      ) -> list[list[Any] | Exception | None]:
+    """Each study's figures in a forked process of its own (matplotlib is the report's main
+    cost); ``None`` for a study to be drawn in this process (no fork here, or a failed worker).
+    The figures are the same bytes either way: each study numbers its own ids."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from dynsurf.studies.common import can_fork
+
+    out: list[list[Any] | Exception | None] = [None] * len(studies)
+    if not can_fork():
+        return out
+    try:
+        with cf.ProcessPoolExecutor(max_workers=min(len(studies), os.cpu_count() or 1),
+                                    mp_context=mp.get_context("fork")) as pool:
+            futs = [pool.submit(draw_study_figures, s, rows, i) for i, s in enumerate(studies)]
+            for i, fut in enumerate(futs):
+                try:
+                    out[i] = fut.result()
+                except Exception:  # noqa: BLE001 - a worker that died: draw it here instead
+                    out[i] = None
+    except (OSError, RuntimeError):  # no processes to be had: draw everything here
+        return [None] * len(studies)
+    return out
 
 
 # ----------------------------------------------------------------------------- run
