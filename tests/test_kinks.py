@@ -106,6 +106,9 @@ def test_switching_functions_of_a_chain():
     lag = chain_layout([BlockSpec("saturation", {"v_max": 1.0}), BlockSpec("lag", {"T": 1.0})],
                        0)
     assert switching_count(lag) == 0
+    smooth = chain_layout([BlockSpec("smooth_saturation", {"v_max": 1.0})], 0)
+    ps, ips = np.asarray(smooth.p_block, float), np.asarray(smooth.ip_words, np.int64)
+    assert switching_count(smooth) == 0 == chain_switching(0.5, ps, ips, 0, g, 0)
 
 
 def test_interpreted_loop_locates_the_same_kinks():

@@ -184,20 +184,25 @@ def test_same_expressions_share_one_compiled_function():
     assert fa is fb and fa.program.key() == fb.program.key()
 
 
-def test_compiled_plant_caller_equals_evaluate():
-    """The batches' fast repeated call gives what ``evaluate`` gives, call after call."""
+def test_compiled_plant_caller_computes_the_plant_call_after_call():
+    """The batches' fast repeated call (and ``evaluate``, one such call) gives the SMD plant's
+    ẋ and input gain 1/m, written out here, for changing parameters through the same buffers."""
     import dynsurf as ds
     from dynsurf.core.fnptr import DERIV, GAIN
     from dynsurf.plants.analysis import compiled_plant
 
     plant = ds.scenario("chen2016/smd-case1").plant
     fn = compiled_plant(plant, "chen2016")
+    names = list(plant.params)
     base = list(plant.params.values())
     gain = fn.caller(GAIN, list(plant.x0), [0.0], len(base), 1)
     deriv = fn.caller(DERIV, [0.3, -0.2], [1.5], len(base), 2)
+    t, x1, x2, v = 0.7, 0.3, -0.2, 1.5
     for scale in (1.0, 0.5, -2.0, 3.0):
-        vals = [v * scale for v in base]
-        assert gain(0.0, vals).tolist() == fn.evaluate(GAIN, 0.0, list(plant.x0), [0.0],
-                                                       vals, 1).tolist()
-        assert deriv(0.7, vals).tolist() == fn.evaluate(DERIV, 0.7, [0.3, -0.2], [1.5],
-                                                        vals, 2).tolist()
+        vals = [b * scale for b in base]
+        pr = dict(zip(names, vals, strict=True))
+        xdot2 = ((-pr["k"] * x1 - pr["c"] * x2 + v) / pr["m"]
+                 + pr["E_amp"] * math.sin(pr["E_omega"] * t))
+        assert gain(0.0, vals)[0] == pytest.approx(1.0 / pr["m"], rel=1e-15)
+        assert deriv(t, vals).tolist() == pytest.approx([x2, xdot2], rel=1e-14)
+        assert fn.evaluate(DERIV, t, [x1, x2], [v], vals, 2).tolist() == deriv(t, vals).tolist()

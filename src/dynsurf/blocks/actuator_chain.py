@@ -91,6 +91,7 @@ __all__ = [
     "RATE_LIMIT",
     "SATURATION",
     "SMOOTH_SATURATION",
+    "SWITCHING_SIZE",
     "BlockSpec",
     "ChainLayout",
     "chain_commit",
@@ -124,6 +125,9 @@ PARAM_SIZE: dict[int, int] = {SATURATION: 2, SMOOTH_SATURATION: 2, BACKLASH: 7, 
 #: Memory slots of each kind.
 MEMORY_SIZE: dict[int, int] = {SATURATION: 0, SMOOTH_SATURATION: 0, BACKLASH: 2, DEAD_ZONE: 0,
                                RATE_LIMIT: 1, LAG: 1}
+#: Switching functions of each kind (:func:`chain_switching`: the kinks of its output).
+SWITCHING_SIZE: dict[int, int] = {SATURATION: 2, SMOOTH_SATURATION: 0, BACKLASH: 0,
+                                  DEAD_ZONE: 2, RATE_LIMIT: 0, LAG: 0}
 
 # ---- ip section -----------------------------------------------------------------------------
 CH_N = 0  # ip[io + CH_N]: number of blocks
@@ -291,7 +295,7 @@ def switching_count(layout: ChainLayout) -> int:
     """Number of switching functions of a chain (:func:`chain_switching`); 0 with memory."""
     if layout.mem_size > 0:
         return 0
-    return 2 * sum(1 for k in layout.kinds if k in ("saturation", "dead_zone"))
+    return sum(SWITCHING_SIZE[BLOCK_KINDS[k]] for k in layout.kinds)
 
 
 @njit_norc

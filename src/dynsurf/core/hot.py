@@ -35,8 +35,14 @@ def _make_njit_norc() -> Callable[[Any], Any]:
     option: without it the decorator falls back to plain ``njit(cache=True)`` (slower, same
     results).
     """
+    return _hot_jit(forceinline=True)
+
+
+def _hot_jit(**extra: Any) -> Callable[[Any], Any]:
+    """``njit(cache=True, _nrt=False, no_cfunc_wrapper=True, **extra)``, or plain
+    ``njit(cache=True)`` for a numba without those options."""
     try:
-        return njit(cache=True, forceinline=True, _nrt=False, no_cfunc_wrapper=True)
+        return njit(cache=True, _nrt=False, no_cfunc_wrapper=True, **extra)
     except (KeyError, TypeError, ValueError):  # pragma: no cover - numba without the option
         return njit(cache=True)
 
@@ -75,7 +81,7 @@ def _install_noinline() -> bool:
     return True
 
 
-_NOINLINE = _install_noinline()
+_install_noinline()
 
 
 def keep_out_of_line(py: Callable[..., Any]) -> Callable[..., Any]:
@@ -100,8 +106,4 @@ def njit_outline(py: Callable[..., Any]) -> Any:
     called once per RK4 stage, so a call costs well under 1 % of it, while six inlined copies
     dominated the kernel's compile time (docs/performance.md, "Compile time").
     """
-    try:
-        jit = njit(cache=True, _nrt=False, no_cfunc_wrapper=True)
-    except (KeyError, TypeError, ValueError):  # pragma: no cover - numba without the option
-        jit = njit(cache=True)
-    return jit(keep_out_of_line(py))
+    return _hot_jit()(keep_out_of_line(py))

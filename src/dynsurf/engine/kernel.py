@@ -177,8 +177,8 @@ def _first_crossing(g_old: np.ndarray, g_new: np.ndarray, nsw: int) -> int:
     for i in range(nsw):
         a = g_old[i]
         b = g_new[i]
-        if (a > 0.0) != (b > 0.0):
-            s = a / (a - b) if a != b else 0.0
+        if (a > 0.0) != (b > 0.0):  # then a != b
+            s = a / (a - b)
             if s < best_s:
                 best_s = s
                 best = i
@@ -278,23 +278,6 @@ def _kink_src(t: float, dt: float, i_sw: int, x: np.ndarray, xp: np.ndarray, m: 
             return OK
 
 
-@njit_norc
-def _no_switching(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.ndarray,
-                  g: np.ndarray, w: np.ndarray, info: np.ndarray) -> int:
-    """The switching functions of a family that has none."""
-    return 0
-
-
-def _no_kink_src(t: float, dt: float, i_sw: int, x: np.ndarray, xp: np.ndarray,
-                 m: np.ndarray, p: np.ndarray, ip: np.ndarray, w: np.ndarray, kk: np.ndarray,
-                 info: np.ndarray, sig: np.ndarray, sig_prev: np.ndarray,
-                 sig_stage: np.ndarray, metric_idx: np.ndarray, qv: np.ndarray,
-                 acc: np.ndarray, t_window: float, g_old: np.ndarray, g_probe: np.ndarray,
-                 bound: float, ts: np.ndarray) -> int:
-    """The kink step of a family without switching functions (never called: ``IP_NSW`` 0)."""
-    return OK
-
-
 def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarray, t0: float,
                dt: float, n_steps: int, sampled: bool, ts_steps: int, rec_stride: int,
                record: bool, sig_rec: np.ndarray, metric_idx: np.ndarray, t_window: float,
@@ -344,8 +327,7 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
     own_q = np.zeros((2, metric_idx.size))
     nsw = 0
     if _LOCATE_KINKS:  # a compile-time constant: the plain variant has none of these lines
-        if not sampled:
-            nsw = ip[IP_NSW]
+        nsw = ip[IP_NSW]  # the packer's: 0 unless RK4 in continuous timing
         own_g = np.zeros((2, max(nsw, 1)))
         own_xp = np.empty(nx)
         own_ts = np.zeros(1)
@@ -470,33 +452,28 @@ def _function(src: Callable[..., Any], name: str, **names: Any) -> _pytypes.Func
     return f
 
 
-def loop_functions(tag: str, fam: Any, kinks: bool = True,
+def loop_functions(tag: str, fam: Any, kinks: bool = False,
                    ) -> tuple[Callable[..., Any], Callable[..., Any]]:
     """Plain-Python ``(run_kernel, sample)`` of the step loop bound to a family's functions.
 
     ``fam`` has the six family functions ``init, rhs, control, step_end, signals,
-    stage_signals`` and optionally ``switching``.  With ``kinks=False`` (or a family without
-    ``switching``) the kink step is bound to a stub: the loop never locates kinks, and none of
-    the kink step's code is compiled.  :func:`make_kernel` compiles the result; Python plants
-    run it interpreted.
+    stage_signals`` and optionally ``switching``.  With ``kinks`` (and a family with
+    ``switching``) the loop locates kinks; otherwise its kink branches are pruned (the
+    constant ``_LOCATE_KINKS`` is false) and nothing of the kink step is bound or compiled.
+    :func:`make_kernel` compiles the result; Python plants run it interpreted.
     """
     sample = _function(_sample_src, f"_sample_{tag}", fam_control=fam.control,
                        fam_rhs=fam.rhs)
     rk4 = _function(_rk4_src, f"_rk4_{tag}", fam_rhs=fam.rhs,
                     fam_stage_signals=fam.stage_signals)
     switching = getattr(fam, "switching", None) if kinks else None
-    if switching is None:
-        switching = _no_switching
-        kink = _function(_no_kink_src, f"_no_kink_{tag}")
-        name = f"run_kernel_{tag}"
-    else:
-        kink = _function(_kink_src, f"_kink_{tag}", fam_signals=fam.signals,
-                         fam_switching=switching, _rk4=rk4)
-        name = f"run_kernel_{tag}_kinks"
+    kink = None if switching is None else _function(
+        _kink_src, f"_kink_{tag}", fam_signals=fam.signals, fam_switching=switching, _rk4=rk4)
+    name = f"run_kernel_{tag}" if kink is None else f"run_kernel_{tag}_kinks"
     return _function(_run_kernel_src, name, fam_init=fam.init, fam_rhs=fam.rhs,
                      fam_step_end=fam.step_end, fam_signals=fam.signals, _sample=sample,
                      _rk4=rk4, fam_switching=switching, _kink=kink,
-                     _LOCATE_KINKS=switching is not _no_switching), sample
+                     _LOCATE_KINKS=kink is not None), sample
 
 
 def make_kernel(tag: str, fam: Any, kinks: bool = False) -> Callable[..., int]:

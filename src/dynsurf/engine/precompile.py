@@ -84,13 +84,11 @@ def _compile_one(family: str, target: str) -> PrecompileResult:
 
             Controller(sc).reset()
             cached = _hits(_driver(_code(family))) > 0
-        elif target == "kinks":
-            sc = sc.with_(**{"simulation.locate_kinks": True, "simulation.t_final": 2 * dt})
-            simulate(sc, record=False, on_failure="ignore")
-            cached = _kernel_cached(family, target)
-        else:
-            sc = sc.with_(**{"simulation.solver": target, "simulation.t_final": 2 * dt})
-            simulate(sc, record=False, on_failure="ignore")
+        else:  # a 2-step run with the setting that selects the target's loop
+            setting = ({"simulation.locate_kinks": True} if target == "kinks"
+                       else {"simulation.solver": target})
+            simulate(sc.with_(**setting, **{"simulation.t_final": 2 * dt}), record=False,
+                     on_failure="ignore")
             cached = _kernel_cached(family, target)
         return PrecompileResult(family, target, time.perf_counter() - t0, cached)
     except Exception as err:  # noqa: BLE001 - one line per target, the others go on

@@ -112,5 +112,5 @@ def interpreted_kernel(plant: PythonPlant) -> Callable[..., int]:
         stage_signals=chen2016.stage_signals,
         switching=chen2016.switching,  # reads the work array only: no plant call
     )
-    py_kernel, _ = kernel.loop_functions("python_plant", fam)
+    py_kernel, _ = kernel.loop_functions("python_plant", fam, kinks=True)
     return py_kernel

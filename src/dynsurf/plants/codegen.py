@@ -104,24 +104,17 @@ class CompiledPlant:
 
     def evaluate(self, what: int, t: float, x: Any, u: Any, p: Any, n_out: int) -> Any:
         """Call the compiled function from Python (checks, tests); returns ``out``."""
-        import ctypes
-
         import numpy as np
 
-        arrs = [np.ascontiguousarray(a, dtype=np.float64).reshape(-1) for a in (x, u, p)]
-        arrs = [a if a.size else np.zeros(1) for a in arrs]
-        out = np.zeros(max(int(n_out), 1))
-        ptr = ctypes.POINTER(ctypes.c_double)
-        self._module.plant.ctypes(int(what), float(t), *(a.ctypes.data_as(ptr) for a in arrs),
-                                  out.ctypes.data_as(ptr))
-        return out[:n_out]
+        p = np.ascontiguousarray(p, dtype=np.float64).reshape(-1)
+        return self.caller(what, x, u, p.size, n_out)(t, p).copy()
 
     def caller(self, what: int, x: Any, u: Any, n_p: int, n_out: int,
                ) -> Callable[[float, Sequence[float]], Any]:
         """A repeated call at fixed ``x`` and ``u``: ``call(t, p_values) -> out``.
 
         The buffers and their C pointers are made once, so a call costs the C call and the
-        copy of the parameter values (:meth:`evaluate` converts all four arrays every time).
+        copy of the parameter values (:meth:`evaluate` is one such call).
         The returned function owns its buffers: use it from one thread, and copy ``out`` if
         it must outlive the next call.
         """
