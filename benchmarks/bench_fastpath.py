@@ -512,24 +512,32 @@ def b2(n: int, repeats: int, workers: int | None, dt: float = B1_DT,
 
 
 # ----------------------------------------------------------------------------- B3
-B3_DT_SCAN = (2.5e-3, 2e-3, 1.25e-3, 1e-3, 5e-4, 2.5e-4, 2e-4)
+#: B3's scan, coarsest first (every step divides 15 s), and its reference step.
+B3_DT_SCAN = (5e-3, 4e-3, 2.5e-3, 2e-3, 1.25e-3, 1e-3, 5e-4, 2.5e-4, 2e-4)
 B3_REF_DT = 5e-5
 B3_MARGIN_TOL = 1e-4  # absolute, on each subsystem's minimum envelope margin
 B3_RMS_TOL = 1e-3  # relative, on each subsystem's RMS tracking error
 
 
 def _b3_summary(dt: float) -> dict[str, float]:
-    """Minimum margin and RMS e of each subsystem, from samples every 1 ms (same grid for all)."""
+    """Minimum margin and RMS e of each subsystem of the corrected P2 run at ``dt``.
+
+    The minimum margin is the running minimum the loop tracks at every step (its last
+    sample); the RMS of ``e_j`` over the whole run is the result's ``RMS_e`` (``sqrt(ISE/T)``
+    from the engine's accumulators: the integrands integrated with the states).  RMS
+    values taken from recorded samples would measure the sample grid as well: a grid of 1 ms
+    cannot be kept for steps above 1 ms, and on a grid of dt itself the sampled RMS at
+    dt = 2.5e-3 differed from the converged one by 0.13 % while the integrated one differed
+    by 0.002 % (measured 2026-12-22).
+    """
     sc = ds.scenario("liu2016/mimo3").with_(**{
         "controller.variant": "corrected", "simulation.dt": dt,
         "simulation.record_every": max(1, int(round(1e-3 / dt)))})
     res = ds.simulate(sc, on_failure="ignore")
     out: dict[str, float] = {"ok": float(res.ok)}
     for j in (1, 2, 3):
-        col = res.names.index
-        out[f"min_margin{j}"] = float(res.data[-1, col(f"min_margin{j}")])
-        e = res.data[:, col(f"e{j}")]
-        out[f"RMS_e{j}"] = float(np.sqrt(np.mean(e * e)))
+        out[f"min_margin{j}"] = float(res.data[-1, res.names.index(f"min_margin{j}")])
+        out[f"RMS_e{j}"] = res.metrics(error=f"e{j}", control=f"v{j}")["RMS_e"]
     return out
 
 
@@ -558,7 +566,7 @@ def b3(repeats: int) -> dict[str, Any]:
     out: dict[str, Any] = {"accuracy": acc}
     # at the dt chosen by the rule; at the scenario's dt (2e-4: what the printed-law runs
     # need, docs/reproduction.md); and the printed law, which stops early
-    for label, ov in ((f"corrected, dt {acc['dt']:g} (equal accuracy)",
+    for label, ov in (("corrected (equal accuracy)",
                        {"controller.variant": "corrected", "simulation.dt": acc["dt"]}),
                       ("corrected (reaches 15 s)", {"controller.variant": "corrected"}),
                       ("printed (stops early)", {})):
@@ -916,7 +924,7 @@ def main(argv: list[str] | None = None) -> int:
         todo.append(("B2", lambda: b2(a.mc_runs or (1000 if q else 10_000), 1 if q else 3,
                                       a.workers, *_b1_setting(res, RESULTS))))
     if a.b3:
-        todo.append(("B3", lambda: b3(3 if q else 5)))
+        todo.append(("B3", lambda: b3(3 if q else 15)))
     if a.profile:
         todo.append(("profile", profile_p1))
     if a.compile:

@@ -25,7 +25,8 @@ B3         P2 ``liu2016/mimo3`` corrected, 15 s, at the dt the rule picks and   
 B4         ``dynsurf reproduce all``, cold and warm                              bench_fastpath
 compile    cold first result per family (empty numba cache)                      bench_fastpath
 B5         real-time step latency (``Controller.step``, C entry)                 bench_realtime
-B6         expression plant per run, first result of new expressions            bench_plants
+B6         expression plant per run (and on the last built-in-plant commit),    bench_plants
+           first result of new expressions
 B7         tune throughput (owned by the tuning module's maintainers)            bench_tuning
 =========  ====================================================================  ===========
 """
@@ -138,10 +139,13 @@ def run(only: list[str], quick: bool, timeout: float) -> dict[str, Any]:
     if "B6" in only:
         reps = ["--reps", "15"] if quick else []
         per, meta = _run(["benchmarks/bench_plants.py", "per-run", *reps], timeout)
+        base, meta3 = _run(["benchmarks/bench_plants.py", "per-run", *reps, "--baseline",
+                            "builtin"], timeout)
         first, meta2 = _run(["benchmarks/bench_plants.py", "first-result"], timeout)
         out["B6"] = entry({"per_run": per[-1] if per else None,
+                           "per_run_builtin_plant": base[-1] if base else None,
                            "first_result": first[-1] if first else None},
-                          {**meta, "first_result_run": meta2})
+                          {**meta, "builtin_plant_run": meta3, "first_result_run": meta2})
     if "B7" in only:
         args = ["--candidates", "500"] if quick else []
         objs, meta = _run(["benchmarks/bench_tuning.py", *args], timeout)

@@ -14,11 +14,8 @@ What it stores (every run through the studies' own functions, ``dynsurf.studies`
   run of the P1 study (``studies.chen2016.plan``);
 * ``p1_dt_halving``: the relative change of IAE of every study run when its dt is halved, per
   case the largest and the largest among the others;
-* ``p2_printed_margin``: the min margin of e3 of the printed law (``liu2016``, subsystem 3)
-  with every step recorded (what the study does) and with ``record_every = 5`` (the scenario
-  file's sampling), to show that a minimum taken from samples misses the last steps before
-  the stop;
-* ``p2_printed_dt``: the same minimum (every step) and the stop time at dt = 5e-5, 1e-4, 2e-4;
+* ``p2_printed_dt``: the min margin of the printed law's e3 (every step) and its stop time
+  at dt = 5e-5, 1e-4, 2e-4;
 * ``p2_table``: every row of the P2 study table as ``dynsurf reproduce liu2016`` computes it
   (``studies.liu2016.subsystem_rows``: status, first violation, min margins and their time,
   max|v|, max|u|, max|v| after 1 s, RMS e over the last 5 s, guard steps);
@@ -130,25 +127,6 @@ def p1_runs() -> tuple[dict[str, Any], dict[str, Any]]:
     return {"runs": max_u, "by_case": by_case}, {"runs": halving, "by_case": cases}
 
 
-def p2_printed_margin() -> dict[str, Any]:
-    """Min margin of the printed law's e3, every step recorded and every 5th step."""
-    from dynsurf.engine.simulate import simulate
-    from dynsurf.studies import liu2016 as m
-
-    plan = dict(m.run_scenarios(False))
-    sc = plan["liu2016"]
-    out: dict[str, Any] = {"study_record_every": sc.simulation.record_every}
-    for every in (1, 5):
-        s = sc.with_(**{"simulation.record_every": every})
-        res = simulate(s, on_failure="ignore")
-        rows = {r["subsystem"]: r for r in m.subsystem_rows("liu2016", s, res)}
-        out[f"record_every_{every}"] = {
-            "min_margin3": rows[3]["min_margin"], "min_rel_margin3": rows[3]["min_rel_margin"],
-            "t_min_margin3": rows[3]["t_min_margin"], "t_end": rows[3]["t_end"],
-            "status": rows[3]["status"]}
-    return out
-
-
 def p2_printed_dt() -> dict[str, Any]:
     """Min margin of the printed law's e3 (every step) and its stop at dt = 5e-5, 1e-4, 2e-4."""
     from dynsurf.engine.simulate import simulate
@@ -243,7 +221,7 @@ def header() -> dict[str, Any]:
             "source_hash": source_hash(), "date": datetime.date.today().isoformat()}
 
 
-SECTIONS = ("p1_grid", "p1_runs", "p2_printed_margin", "p2_printed_dt", "p2_table",
+SECTIONS = ("p1_grid", "p1_runs", "p2_printed_dt", "p2_table",
             "p2_dt_check", "p2_extra")
 
 
@@ -259,8 +237,6 @@ def main(argv: list[str] | None = None) -> int:
         data["p1_grid"] = p1_grid()
     if "p1_runs" in names:
         data["p1_max_abs_u"], data["p1_dt_halving"] = p1_runs()
-    if "p2_printed_margin" in names:
-        data["p2_printed_margin"] = p2_printed_margin()
     if "p2_printed_dt" in names:
         data["p2_printed_dt"] = p2_printed_dt()
     if "p2_table" in names:

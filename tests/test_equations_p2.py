@@ -6,8 +6,9 @@ memory of each channel set so that the chain's output u_j differs from the contr
 v_j, and compared entry by entry with the equations written again here in plain numpy: the PPC
 transform (eqs. 4, 9, 12, 13), the RBF inputs and bases (eq. 10; u_J is the hysteresis output),
 the virtual control and filter (eqs. 16–17), the compensating signals (eq. 19 with the proof's
-sign, eq. 39 with the proof's sign, or the corrected a_{j,n} ≡ 0), the serial–parallel models
-(eqs. 22, 42, or the corrected model with g u), the weight laws (eqs. 24, 44), the ρ̂ law
+sign where a step-1 network exists — ``step1`` — and a_{j,1} held at 0 without one; eq. 39 with
+the proof's sign, or the corrected a_{j,n} ≡ 0), the serial–parallel models (eqs. 22, 42, or
+the corrected model with g u), the weight laws (eqs. 24, 44), the ρ̂ law
 (eq. 45), the control (eq. 38 regularised, or the corrected law of §3.9), the closed-form
 hysteresis (§3.9) and the plant (eq. 60).  Nothing from ``dynsurf.blocks`` is called for the
 expected values; only the layout constants of the family are imported, to read its outputs.
@@ -69,10 +70,11 @@ def f2(j: int, x: np.ndarray, a: dict) -> float:
 
 
 class Loop:
-    def __init__(self, variant: str, ppc: bool) -> None:
+    def __init__(self, variant: str, ppc: bool, step1: bool = False) -> None:
         self.sc = ds.scenario("liu2016/mimo3").with_(**{"controller.variant": variant,
-                                                        "controller.ppc": ppc})
-        self.variant, self.ppc = variant, ppc
+                                                        "controller.ppc": ppc,
+                                                        "controller.step1_nn": step1})
+        self.variant, self.ppc, self.step1 = variant, ppc, step1
         self.pk = pack(self.sc)
         self.names = list(self.pk.state_names)
         self.prm = {k: float(v) for k, v in self.sc.plant.params.items()}
@@ -105,8 +107,10 @@ class Loop:
             x[self.ix(f"xhat{J}_1")] = RNG.uniform(-1, 1)  # η_{j,1} = z_{j,1} − x̂_{j,1}
             x[self.ix(f"xhat{J}_2")] = x[2 * j + 1] - RNG.uniform(-0.3, 0.3)
             x[self.ix(f"rho_hat{J}")] = RNG.uniform(0, 1)
-            for k in range(sub.networks[0].n_nodes):
-                x[self.ix(f"W{J}_2_{k + 1}")] = RNG.uniform(-0.5, 0.5)
+            for net in sub.networks:
+                if net.step == 2 or self.step1:
+                    for k in range(net.n_nodes):
+                        x[self.ix(f"W{J}_{net.step}_{k + 1}")] = RNG.uniform(-0.5, 0.5)
             # hysteresis memory (u_k, v_k) of the channel, far from u = v
             mo = int(self.pk.ip[L.I_SUB + j * L.SUB_STRIDE + L.S_CHMEM])
             m[mo] = RNG.uniform(-3, 3)
@@ -160,25 +164,25 @@ class Loop:
             xh1, xh2 = x[self.ix(f"xhat{J}_1")], x[self.ix(f"xhat{J}_2")]
             rh = x[self.ix(f"rho_hat{J}")]
             net = next(nt for nt in sub.networks if nt.step == 2)
-            wi = [self.ix(f"W{J}_2_{k + 1}") for k in range(net.n_nodes)]
-            W = x[wi]
-            # RBF input: plant states, or u_I = the hysteresis OUTPUT of channel I
-            X = np.array([u_in[int(s[1:])] if s.startswith("u") else x[self.ix(s)]
-                          for s in net.inputs])
-            lo = np.broadcast_to(np.asarray(net.lo, float), X.shape)
-            hi = np.broadcast_to(np.asarray(net.hi, float), X.shape)
-            nu = np.linspace(lo, hi, net.n_nodes)  # diagonal lattice of centres
-            den = (2.0 if net.two_sigma_sq else 1.0) * net.width ** 2
-            th = np.exp(-np.sum((X - nu) ** 2, axis=1) / den)  # eq. 10
+            wi, W, th = self.network(J, net, x, u_in)
             nn2 = float(W @ th)
-            nn1 = 0.0  # step1_nn = false: no step-1 network
+            if self.step1:  # eqs. 16, 22, 24 with the step-1 network
+                wi1, W1, th1 = self.network(J, next(nt for nt in sub.networks if nt.step == 1),
+                                            x, u_in)
+                nn1 = float(W1 @ th1)
+            else:
+                nn1 = 0.0  # step1_nn = false: no step-1 network
             s1 = z1
             xd2 = -k1 * s1 / (r * g1) - nn1 / g1 + h / g1  # eq. 16
             xcd = (xd2 - xc2) / alpha  # eq. 17
             s2 = xj2 - xc2
             sg1, sg2 = s1 - a1, s2 - a2  # eqs. 20, 40
             et1, et2 = z1 - xh1, xj2 - xh2  # eqs. 21, 41
-            a1d = -k1 * z1 + r * g1 * a2 + 2 * r * r * sg1 + r * g1 * (xc2 - xd2)  # eq. 19 (+)
+            if self.step1:
+                a1d = -k1 * z1 + r * g1 * a2 + 2 * r * r * sg1 + r * g1 * (xc2 - xd2)  # eq. 19
+                wd1 = gam * ((r * sg1 + tau * et1) * th1 - leak * W1)  # eq. 24
+            else:  # no step-1 network: a_{j,1} feeds nothing and is held at a_{j,1}(0) = 0
+                a1d = 0.0
             xh1d = r * nn1 + r * g1 * xj2 + b1 * et1 + r * d1  # eq. 22
             wd = gam * ((sg2 + tau * et2) * th - leak * W)  # eq. 44
             rd = mu * (sg2 * g2 * cb + tau * et2 * g2 * cb - rh)  # eq. 45
@@ -202,15 +206,31 @@ class Loop:
             dx[self.ix(f"xhat{J}_2")] = xh2d
             dx[self.ix(f"rho_hat{J}")] = rd
             dx[wi] = wd
+            if self.step1:
+                dx[wi1] = wd1
             for key, val in (("u", u), ("v", v), ("z1", z1), ("r", r), ("h", h), ("nn", nn2)):
                 out[key].append(val)
         return out
 
+    def network(self, J: int, net: object, x: np.ndarray, u_in: dict[int, float],
+                ) -> tuple[list[int], np.ndarray, np.ndarray]:
+        """State indices of a network's weights, the weights and its bases θ (eq. 10)."""
+        wi = [self.ix(f"W{J}_{net.step}_{k + 1}") for k in range(net.n_nodes)]
+        # RBF input: plant states, or u_I = the hysteresis OUTPUT of channel I
+        X = np.array([u_in[int(s[1:])] if s.startswith("u") else x[self.ix(s)]
+                      for s in net.inputs])
+        lo = np.broadcast_to(np.asarray(net.lo, float), X.shape)
+        hi = np.broadcast_to(np.asarray(net.hi, float), X.shape)
+        nu = np.linspace(lo, hi, net.n_nodes)  # diagonal lattice of centres
+        den = (2.0 if net.two_sigma_sq else 1.0) * net.width ** 2
+        return wi, x[wi], np.exp(-np.sum((X - nu) ** 2, axis=1) / den)  # eq. 10
 
-@pytest.mark.parametrize("variant", ["printed", "corrected"])
-@pytest.mark.parametrize("ppc", [True, False])
-def test_rhs_satisfies_p2_equations(variant, ppc):
-    lp = Loop(variant, ppc)
+
+@pytest.mark.parametrize("variant,ppc,step1", [
+    ("printed", True, False), ("printed", False, False), ("corrected", True, False),
+    ("corrected", False, False), ("printed", True, True), ("corrected", True, True)])
+def test_rhs_satisfies_p2_equations(variant, ppc, step1):
+    lp = Loop(variant, ppc, step1)
     pk = lp.pk
     ip = pk.ip
     wu, wv = int(ip[L.I_W_U]), int(ip[L.I_W_V])

@@ -224,4 +224,4 @@ def test_p2_corrected_behind_saturation_keeps_its_bounds_with_clipped_inputs():
     # docs/plants.md: one channel limited at a time, the loop breaks just below these levels
     ovs = [{"actuator.v_max": [26.0, 1e9, 1e9]}, {"actuator.v_max": [26.5, 1e9, 1e9]}]
     br = ds.simulate_batch(sc, ovs)
-    assert [s.name for s in br.status] == ["diverged", "ok"]
+    assert [s.name for s in br.status] == ["bound violated", "ok"]

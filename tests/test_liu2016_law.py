@@ -119,8 +119,9 @@ def expected(c: Case, variant: int, literal: bool, sign19: float, sign39: float)
             xd[i + 1] = (-k[i - 1] * s[i - 1] - nn[i - 1] + xcdot[i]) / g[i - 1]  # eq. 26
     sig = [s[i] - a[i] for i in range(n)]
     eta = [z1 - xh[0]] + [x[i] - xh[i] for i in range(1, n)]
+    # eq. 19; without a step-1 network a_1 feeds nothing and is held (controller_liu2016)
     adot = [-k[0] * z1 + r * g[0] * a[1] + sign19 * 2 * r * r * sig[0]
-            + r * g[0] * (xcf[0] - xd[2])]  # eq. 19
+            + r * g[0] * (xcf[0] - xd[2]) if c.nodes[0] > 0 else 0.0]
     for i in range(2, n):
         adot.append(-k[i - 1] * a[i - 1] + g[i - 1] * a[i] + g[i - 1] * (xcf[i - 1] - xd[i + 1]))
     adot.append(nn[n - 1] - xcdot[n] + sign39 * k[n - 1] * sig[n - 1] if variant == PRINTED

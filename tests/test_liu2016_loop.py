@@ -112,14 +112,12 @@ def test_n3_state_derivatives_match_finite_differences(n3_run):
         np.testing.assert_allclose(fd(f"xc{name}"), r[f"xc_dot{name}"][k], rtol=5e-3, atol=5e-3)
         np.testing.assert_allclose(r[f"xc_dot{name}"], (r[f"xd{name}"] - r[f"xc{name}"]) / alpha,
                                    rtol=1e-9, atol=1e-9)
-    # step 1 compensating signal (eq. 19, +2r²σ) and model (eq. 22, no step-1 network)
+    # step 1 without a network: a_{j,1} feeds nothing and is held at 0 (eq. 19 applies with a
+    # step-1 network, tests/test_equations_p2.py); the model (eq. 22) has no network term
     for j, g1, xnext in ((1, 1.0, "x1_2"), (2, 1.0, "x2_2")):
-        rr, z = r[f"r{j}"][k], r[f"z{j}_1"][k]
-        xd2 = r[f"xd{j}_2"][k]
-        k1 = 4.0 if j == 1 else 8.0
-        adot = (-k1 * z + rr * g1 * r[f"a{j}_2"][k] + 2 * rr ** 2 * r[f"sigma{j}_1"][k]
-                + rr * g1 * (r[f"xc{j}_2"][k] - xd2))
-        np.testing.assert_allclose(fd(f"a{j}_1"), adot, rtol=5e-3, atol=5e-3)
+        rr = r[f"r{j}"][k]
+        assert np.all(r[f"a{j}_1"] == 0.0)
+        np.testing.assert_array_equal(r[f"sigma{j}_1"], r[f"s{j}_1"])  # σ_1 = s_1 − a_1
         xhdot = rr * g1 * r[xnext][k] + 2.0 * r[f"eta{j}_1"][k]
         np.testing.assert_allclose(fd(f"xhat{j}_1"), xhdot, rtol=2e-3, atol=2e-3)
     # corrected last step: a_n ≡ 0, model with the input (spec §3.9), d_{2,2} = 0.1 sin t

@@ -116,12 +116,20 @@ def test_full_study_outcomes(tmp_path):
     assert verdicts["mimo3/inside-bounds"] == verdicts["mimo3/ppc-beats-baseline"] == "holds"
 
 
-def test_a_stop_on_an_inert_state_says_so():
-    # the printed law blows up a_{3,1} first, a state that feeds nothing with the step-1
-    # networks off: the stop must say what it is (issue 10), not pass as the loop diverging
-    res = ds.simulate(ds.scenario("liu2016/mimo3"), record=False, on_failure="ignore")
-    assert res.status.name == "diverged" and "a3_1" in res.status.where
-    assert "inert state" in res.status.message and "step-1 networks are off" in res.status.message
+def test_a_state_that_feeds_nothing_is_held_and_never_stops_the_run():
+    # without step-1 networks a_{j,1} feeds nothing (σ_{j,1} enters only eq. 24), and its
+    # 2r²σ rate once blew up first and stopped runs as "diverged": it is held at a_{j,1}(0) = 0,
+    # so the printed law stops on what fails, e3 crossing its bound, and the corrected law
+    # runs at steps that explicit RK4 on a_{j,1} could not take
+    printed = ds.simulate(ds.scenario("liu2016/mimo3"), on_failure="ignore")
+    assert printed.status.name == "bound violated" and "e3" in printed.status.message
+    assert 0.3 < printed.status.time < 0.33
+    for j in (1, 2, 3):
+        assert not printed.data[:, printed.names.index(f"a{j}_1")].any()
+        assert printed.data[:, printed.names.index(f"a{j}_2")].any()  # the others integrate
+    coarse = ds.scenario("liu2016/mimo3").with_(**{"controller.variant": "corrected",
+                                                    "simulation.dt": 4e-3})
+    assert ds.simulate(coarse, record=False, on_failure="ignore").ok
 
 
 # ----------------------------------------------------------------------------- claims

@@ -30,6 +30,12 @@ Variants (flags of the same law)
     ``v = −ρ̂ + (−k_n s_n − ω̂_nᵀθ_n + ẋ^c_n − c_{n−1})/(g_n c̄)`` with the cross term
     ``c_1 = r g_1 s_1`` for ``n = 2`` (``s_1 = z_1``) and ``c_{n−1} = g_{n−1} s_{n−1}`` for
     ``n ≥ 3``; ``a_n ≡ 0``; the last model carries the input, ``+ g_n u``.
+Without a step-1 network (``N_1 = 0``, the studies' case: ``controller.step1_nn`` false)
+``a_1`` is held at ``a_1(0) = 0``: through ``σ_1 = s_1 − a_1`` it enters only the step-1
+weight law (eq. 24) and its own eq. 19, so it feeds nothing, and its ``2r²σ_1`` rate grows
+with ``r_j`` near a prescribed bound until it alone would set the stability limit of an
+explicit step (docs/reproduction.md, P2).
+
 ``sign19``
     ``+1``: ``+2r²σ_1`` in ``ȧ_1`` (what eq. 47 needs, spec §3.7 item 2, default); ``−1``: the
     printed ``−2r²σ_1``.
@@ -240,9 +246,12 @@ def liu_law(n: int, x: np.ndarray, xo: int, co: int, w: np.ndarray, go: int, do:
     w[ao + AUX_ETA_N] = eta_n
     # ------------------------------------------------------------ compensating signals a_i
     b2 = ao + AUX_STEP + AUX_STRIDE
-    # eq. 19: ȧ_1 = −k_1 z_1 + r g_1 a_2 ± 2r²σ_1 + r g_1 (x^c_2 − x^d_2)
-    dx[d_a] = (-p[c] * z1 + r * g1 * x[o_a + 1] + sign19 * 2.0 * r * r * sig1
-               + r * g1 * (x[co] - w[b2 + A_XD]))
+    if ip[nno + 1] > ip[nno]:
+        # eq. 19: ȧ_1 = −k_1 z_1 + r g_1 a_2 ± 2r²σ_1 + r g_1 (x^c_2 − x^d_2)
+        dx[d_a] = (-p[c] * z1 + r * g1 * x[o_a + 1] + sign19 * 2.0 * r * r * sig1
+                   + r * g1 * (x[co] - w[b2 + A_XD]))
+    else:  # no step-1 network: a_1 feeds nothing (σ_1 enters only eq. 24) and stays a_1(0)
+        dx[d_a] = 0.0
     for i in range(1, n - 1):
         bi1 = ao + AUX_STEP + AUX_STRIDE * (i + 1)
         gi = w[go + i]

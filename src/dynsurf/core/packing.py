@@ -59,8 +59,6 @@ class Packed:
         step-by-step drivers read and write the control there).
     control_names : list of str
         Names of those controls (``u``; ``v1 … vm``).
-    inert_states : dict
-        State index → why that state feeds nothing into the loop (a stop on it says so).
     """
 
     p: np.ndarray
@@ -74,7 +72,6 @@ class Packed:
     functions: dict[int, Any] = field(default_factory=dict)
     held_slots: list[int] = field(default_factory=list)
     control_names: list[str] = field(default_factory=list)
-    inert_states: dict[int, str] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property

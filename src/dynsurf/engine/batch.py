@@ -421,7 +421,6 @@ def _same_layout(a: Packed, b: Packed) -> bool:
             and a.state_names == b.state_names and a.signal_names == b.signal_names
             and a.metric_signals == b.metric_signals and a.has_memory == b.has_memory
             and a.held_slots == b.held_slots and a.control_names == b.control_names
-            and a.inert_states == b.inert_states
             and {k: getattr(f, "address", f) for k, f in a.functions.items()}
             == {k: getattr(f, "address", f) for k, f in b.functions.items()}
             and a.extra.keys() == b.extra.keys()

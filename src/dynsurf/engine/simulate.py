@@ -50,9 +50,7 @@ def _where(packed: Packed, index: float) -> str:
     if i >= 0:
         if i >= len(packed.state_names):
             return "state"
-        inert = packed.inert_states.get(i)
-        name = f"state {packed.state_names[i]!r}"
-        return f"{name} ({inert})" if inert else name
+        return f"state {packed.state_names[i]!r}"
     j = -1 - i
     return f"signal {packed.signal_names[j]!r}" if j < len(packed.signal_names) else "signal"
 

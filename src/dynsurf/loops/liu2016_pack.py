@@ -291,12 +291,6 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
         m0[sd["mo"] : sd["mo"] + sd["chain"].mem_size] = sd["chain"].mem0
     metric = ([f"e{j}" for j in range(1, nsub + 1)] + [f"v{j}" for j in range(1, nsub + 1)]
               + [f"u{j}" for j in range(1, nsub + 1)])
-    # a_{j,1} feeds nothing while the step-1 networks are off (σ_{j,1} = s − a enters only
-    # the step-1 weight law and ȧ_{j,1} itself, eqs. 19-24): a stop on it is labelled as such
-    # (its 2r²σ rate can make explicit RK4 blow up first)
-    inert = {} if c.step1_nn else {
-        states.index(f"a{j + 1}_1"): "an inert state: it feeds nothing while the step-1 "
-        "networks are off, eqs. 19-24" for j in range(nsub)}
     extra: dict[str, Any] = {
         "family": "liu2016", "scheme": c.scheme, "variant": c.variant, "ppc": c.ppc,
         "law": c.law if c.variant == "printed" else "corrected (spec §3.9)",
@@ -314,7 +308,7 @@ def pack_liu2016(sc: S.Scenario) -> Packed:
     return Packed(p=pb.array(), ip=ip, x0=x0, m0=m0, state_names=states, signal_names=sig,
                   metric_signals=metric, has_memory=True,
                   held_slots=[j * fam.MS + fam.M_VHELD for j in range(nsub)],
-                  control_names=[f"v{j + 1}" for j in range(nsub)], inert_states=inert,
+                  control_names=[f"v{j + 1}" for j in range(nsub)],
                   functions={IP_PLANT_FN: plant_fn, **{
                       fam.I_SUB + j * fam.SUB_STRIDE + fam.S_REFFN: r.function
                       for j, r in enumerate(refs) if r.function is not None}},

@@ -179,7 +179,8 @@ LIU2016: tuple[SignalInfo, ...] = (
                "P2 eqs. 20, 30, 40; spec §3.5 (step 1: dimensionless)"),
     SignalInfo("eta{j}_{i}", "prediction error η_{j,i} (step 1: z_{j,1} − x̂_{j,1})",
                Unit("x"), "P2 eqs. 21, 31, 41; spec §3.5 (step 1: dimensionless)"),
-    SignalInfo("a{j}_{i}", "compensating signal a_{j,i}", Unit("x"),
+    SignalInfo("a{j}_{i}", "compensating signal a_{j,i} (a_{j,1} held at 0 without a step-1 "
+               "network: it feeds nothing then)", Unit("x"),
                "P2 eqs. 19, 29, 39; spec §3.5 (step 1: dimensionless)"),
     SignalInfo("xhat{j}_{i}", "serial-parallel model state x̂_{j,i}", Unit("x"),
                "P2 eqs. 22, 32, 42; spec §3.5 (step 1: dimensionless)"),
