@@ -159,6 +159,9 @@ MUTANTS: list[tuple[str, str, str, str]] = [
      "drive = x[k] if i < n - 1 else w[wu + j]", "P2 eq. 1: x_{i+1} drives ẋ_i (routing)"),
     ("loops/liu2016.py", "e = x[xo] - w[yr]  # e_j", "e = w[yr] - x[xo]  # e_j",
      "P2: e_j = y_j − y_jd sign"),
+    ("blocks/controller_liu2016.py", "    if ip[nno + 1] > ip[nno]:\n        # eq. 19",
+     "    if ip[nno + 1] >= ip[nno]:\n        # eq. 19",
+     "P2: a_{j,1} integrated without a step-1 network (it feeds nothing; held at 0)"),
 ]
 
 #: the fast (default-suite) tests run against every mutant: the defining-equation tests, the
