@@ -769,7 +769,8 @@ class Liu2016Controller(_Strict):
         "sign of the k_{j,n}σ_{j,n} term of ȧ_{j,n}: 'proof' (+, as eq. 48 needs) or 'printed' "
         "(−)", "", "P2 eqs. 39, 48, spec §3.7 item 3"))
     step1_nn: bool = Field(False, **_d(
-        "use a step-1 network ω̂_{j,1}ᵀθ_{j,1} (eqs. 16, 22, 24; the study has none)", "",
+        "use a step-1 network ω̂_{j,1}ᵀθ_{j,1} (eqs. 16, 22, 24; the study has none); without "
+        "one the step-1 compensating signal a_{j,1} feeds nothing and is held at 0", "",
         "P2 eqs. 16, 22, 24"))
     xhat1_init: Literal["z", "x"] = Field("z", **_d(
         "x̂_{j,1}(0): 'z' = z_{j,1}(0), so that η_{j,1}(0) = 0; 'x' = x_{j,1}(0), as printed", "",
