@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import os
 
 import numpy as np
 import pytest
@@ -238,3 +239,65 @@ def test_sweep_figure_labels_units():
     ax = fig.axes[0]
     assert ax.get_xlabel() == "v_max [N]" and ax.get_ylabel() == "IAE [m·s]"
     assert ax.get_yscale() == "log"
+
+
+# ----------------------------------------------------------------------------- figure groups
+def _figure_tasks(tmp_path, fail_at: int | None = None):
+    """Six figure tasks of three shapes over two keys (a study's cases), dpi kept low."""
+    from pathlib import Path
+
+    runs = [{"S1": _run(0.1 * k, 3_001), "S2": _run(0.3 + 0.1 * k, 3_001)} for k in range(3)]
+    draws = [lambda r: sp.tracking_figure(r, "tracking"), lambda r: sp.errors_figure(r, "e")]
+    tasks, keys = [], []
+    for k, r in enumerate(runs):
+        for draw in draws:
+            i = len(tasks)
+
+            def task(r=r, draw=draw, i=i) -> Path:
+                if i == fail_at:
+                    raise ValueError(f"figure {i} cannot be drawn")
+                (tmp_path / f"pid{i}").write_text(str(os.getpid()))  # where it was drawn
+                return sp.save(draw(r), tmp_path / f"f{i}.png", dpi=40)
+
+            tasks.append(task)
+            keys.append(f"case{k % 2}")
+    return tasks, keys
+
+
+def test_figure_groups_deal_keys_round_robin():
+    from dynsurf.studies.common import figure_groups
+
+    keys = ["a", "a", "b", "c", "c", "b"]
+    assert figure_groups(keys, 2) == [[0, 1, 3, 4], [2, 5]]
+    assert figure_groups(keys, 1) == [[0, 1, 2, 3, 4, 5]]
+    assert figure_groups(keys, 8) == [[0, 1], [2, 5], [3, 4]]
+
+
+def test_figures_drawn_in_parallel_are_the_same_files_in_the_same_order(tmp_path):
+    from dynsurf.studies.common import can_fork, draw_figures, figure_groups
+
+    (tmp_path / "one").mkdir()
+    (tmp_path / "two").mkdir()
+    tasks1, keys = _figure_tasks(tmp_path / "one")
+    tasks2, _ = _figure_tasks(tmp_path / "two")
+    alone = draw_figures(tasks1, figure_groups(keys, 1), 1)
+    groups = figure_groups(keys, 2)
+    assert len(groups) == 2
+    both = draw_figures(tasks2, groups, 2)
+    assert [p.name for p in alone] == [p.name for p in both] == [f"f{i}.png" for i in range(6)]
+    for a, b in zip(alone, both, strict=True):
+        assert a.read_bytes() == b.read_bytes()
+    pids = [int((tmp_path / d / f"pid{i}").read_text()) for d in ("one", "two")
+            for i in range(6)]
+    assert set(pids[:6]) == {os.getpid()}  # one worker: drawn here
+    if can_fork():  # two workers: two other processes, each drawing one group
+        assert len(set(pids[6:])) == 2 and os.getpid() not in pids[6:]
+        assert len({pids[6 + i] for i in groups[0]}) == 1
+
+
+def test_a_figure_that_fails_in_a_worker_fails_the_call(tmp_path):
+    from dynsurf.studies.common import draw_figures, figure_groups
+
+    tasks, keys = _figure_tasks(tmp_path, fail_at=3)
+    with pytest.raises(ValueError, match="figure 3 cannot be drawn"):
+        draw_figures(tasks, figure_groups(keys, 2), 2)

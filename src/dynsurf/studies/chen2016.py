@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +50,8 @@ from dynsurf.studies.common import (
     StudyOutput,
     can_fork,
     default_workers,
+    draw_figures,
+    figure_groups,
     fit_width,
     series_file,
     split_table,
@@ -753,54 +755,66 @@ def claim_lines(c: dict[str, Any]) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- figures
-def figures(outs: Outcomes, fig_dir: Path, fmt: str = "png") -> list[Path]:
+def figures(outs: Outcomes, fig_dir: Path, fmt: str = "png", workers: int = 1) -> list[Path]:
     """Figures in the style of P1 Figs. 3–15, plus IAE-versus-v_max plots (Tables 3–4).
 
-    ``fmt`` is the file format: ``"png"``, ``"svg"`` or ``"pdf"`` (:func:`study_plots.save`).
+    ``fmt`` is the file format: ``"png"``, ``"svg"`` or ``"pdf"`` (:func:`study_plots.save`);
+    ``workers`` processes draw them, the cases dealt between them
+    (:func:`~dynsurf.studies.common.draw_figures`: the same files either way).
     """
-    files: list[Path] = []
-    with sp.recycling():
-        for case in CASES:
-            sc = case_scenario(case)
-            runs = {}
-            for s in outs.schemes(case):
-                o = outs.get(case, s)
-                if o is not None:
-                    label = s if case != "fj-trapezoid" else f"{s} (v_max {o.spec.v_max:g})"
-                    runs[label] = o.series
-            if not runs:
-                continue
-            f_tr, f_er, f_in = FIGURES[case]
-            desc = sc.scenario.description
-            files.append(sp.save(sp.tracking_figure(runs, f"cf. P1 Fig. {f_tr}: {desc}"),
-                                 fig_dir / f"fig{f_tr:02d}_{case}_tracking.png", fmt=fmt))
-            files.append(sp.save(sp.errors_figure(runs, f"cf. P1 Fig. {f_er}: tracking errors, "
-                                                        f"{case}"),
-                                 fig_dir / f"fig{f_er:02d}_{case}_errors.png", fmt=fmt))
-            robot = sc.plant.order == 4  # the flexible joint (P1 Fig. 12 shows S1 first)
-            detail = next((k for k in runs if k.startswith("S1" if robot else "S2")), None)
-            clip = 4.0 * max(o.spec.v_max for o in outs.all if o.spec.case == case)
-            fig = sp.inputs_figure(runs, f"cf. P1 Fig. {f_in}: inputs, {case}", detail=detail,
-                                   detail_first=robot, u_clip=clip)
-            files.append(sp.save(fig, fig_dir / f"fig{f_in:02d}_{case}_inputs.png", fmt=fmt))
-            sweep = [float(v) for v in sc.study.get("v_max_sweep", [])]
-            if "sweep_table" in sc.study and len(sweep) > 1:
-                ours = {s: [_q(outs.get(case, s, v), "IAE") for v in sweep]
-                        for s in outs.schemes(case)}
-                paper = sc.paper.get("sweep_IAE_corrected", {}) | {
-                    k: v for k, v in sc.paper.get("sweep_IAE", {}).items()
-                    if k not in sc.paper.get("sweep_IAE_corrected", {})}
-                num = sc.study["sweep_table"]
-                plain = scenario_dict(sc)
-                unit, iae_unit = unit_of(plain, "v") or "", unit_of(plain, "int_e") or ""
-                files.append(sp.save(sp.sweep_figure(sweep, ours, paper,
-                                                     f"cf. P1 Table {num}: IAE vs v_max, {case}"
-                                                     + (" (paper's S2 typo corrected)"
-                                                        if "sweep_IAE_corrected" in sc.paper
-                                                        else ""), unit=unit,
-                                                     iae_unit=iae_unit),
-                                     fig_dir / f"table{num}_{case}_sweep.png", fmt=fmt))
-    return files
+    tasks: list[Callable[[], Path]] = []
+    keys: list[str] = []
+    for case in CASES:
+        for task in _case_figures(outs, case, fig_dir, fmt):
+            tasks.append(task)
+            keys.append(case)
+    return draw_figures(tasks, figure_groups(keys, workers), workers)
+
+
+def _case_figures(outs: Outcomes, case: str, fig_dir: Path, fmt: str
+                  ) -> list[Callable[[], Path]]:
+    """The figure tasks of one case (each draws and writes one figure)."""
+    sc = case_scenario(case)
+    runs = {}
+    for s in outs.schemes(case):
+        o = outs.get(case, s)
+        if o is not None:
+            label = s if case != "fj-trapezoid" else f"{s} (v_max {o.spec.v_max:g})"
+            runs[label] = o.series
+    if not runs:
+        return []
+
+    def task(draw: Callable[[], Any], name: str) -> Callable[[], Path]:
+        return lambda: sp.save(draw(), fig_dir / name, fmt=fmt)
+
+    f_tr, f_er, f_in = FIGURES[case]
+    desc = sc.scenario.description
+    robot = sc.plant.order == 4  # the flexible joint (P1 Fig. 12 shows S1 first)
+    detail = next((k for k in runs if k.startswith("S1" if robot else "S2")), None)
+    clip = 4.0 * max(o.spec.v_max for o in outs.all if o.spec.case == case)
+    out = [
+        task(lambda: sp.tracking_figure(runs, f"cf. P1 Fig. {f_tr}: {desc}"),
+             f"fig{f_tr:02d}_{case}_tracking.png"),
+        task(lambda: sp.errors_figure(runs, f"cf. P1 Fig. {f_er}: tracking errors, {case}"),
+             f"fig{f_er:02d}_{case}_errors.png"),
+        task(lambda: sp.inputs_figure(runs, f"cf. P1 Fig. {f_in}: inputs, {case}",
+                                      detail=detail, detail_first=robot, u_clip=clip),
+             f"fig{f_in:02d}_{case}_inputs.png")]
+    sweep = [float(v) for v in sc.study.get("v_max_sweep", [])]
+    if "sweep_table" in sc.study and len(sweep) > 1:
+        ours = {s: [_q(outs.get(case, s, v), "IAE") for v in sweep] for s in outs.schemes(case)}
+        paper = sc.paper.get("sweep_IAE_corrected", {}) | {
+            k: v for k, v in sc.paper.get("sweep_IAE", {}).items()
+            if k not in sc.paper.get("sweep_IAE_corrected", {})}
+        num = sc.study["sweep_table"]
+        plain = scenario_dict(sc)
+        unit, iae_unit = unit_of(plain, "v") or "", unit_of(plain, "int_e") or ""
+        title = (f"cf. P1 Table {num}: IAE vs v_max, {case}"
+                 + (" (paper's S2 typo corrected)" if "sweep_IAE_corrected" in sc.paper else ""))
+        out.append(task(lambda: sp.sweep_figure(sweep, ours, paper, title, unit=unit,
+                                                iae_unit=iae_unit),
+                        f"table{num}_{case}_sweep.png"))
+    return out
 
 
 # ----------------------------------------------------------------------------- entry point
@@ -845,7 +859,7 @@ def reproduce(out: Path, progress: Progress | None = None, *, quick: bool = Fals
                             progress=progress, series=series))
     t_runs = time.perf_counter() - t0
     files = [f for o in outs.all for f in o.files]
-    files += figures(outs, fig_dir, fmt=fmt)
+    files += figures(outs, fig_dir, fmt=fmt, workers=n_workers)
     claims = check_claims(outs)
     finds = findings(outs)
     n_bad = sum(not o.ok for o in outs.all)

@@ -256,6 +256,72 @@ def can_fork() -> bool:
     return sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
 
 
+# ----------------------------------------------------------------------------- figures
+#: The figure tasks of the running :func:`draw_figures` call (forked workers inherit them).
+_FIGURE_TASKS: list[Callable[[], Path]] = []
+
+
+def _draw_group(indices: list[int]) -> list[tuple[int, Path]]:
+    """Draw the tasks ``indices`` of :data:`_FIGURE_TASKS`, in order, reusing figures."""
+    from dynsurf import study_plots as sp
+
+    with sp.recycling():
+        return [(i, _FIGURE_TASKS[i]()) for i in indices]
+
+
+def draw_figures(tasks: list[Callable[[], Path]], groups: list[list[int]],
+                 workers: int) -> list[Path]:
+    """Run a study's figure tasks, the groups in parallel forked processes; the paths in order.
+
+    Each task draws and writes one figure and returns its path.  The tasks of a group run in
+    one process inside one :func:`dynsurf.study_plots.recycling` block (a figure of the same
+    shape is reused: the same pixels as a fresh one, so the files are the same however the
+    tasks are grouped).  With ``workers > 1``, more than one group and forking available, up to
+    ``workers`` forked processes draw the groups (the study's results are inherited, not
+    copied), which lets a study's figures use a core another study has finished with; a
+    task's exception is raised here as if it had run here, and if the processes cannot be
+    had or one dies, every task is drawn in this process instead.  Otherwise all tasks run
+    here, in one block.
+    """
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    global _FIGURE_TASKS
+    groups = [g for g in groups if g]
+    everything = sorted(i for g in groups for i in g)
+    _FIGURE_TASKS = list(tasks)
+    try:
+        if workers > 1 and len(groups) > 1 and can_fork():
+            try:
+                with ProcessPoolExecutor(max_workers=min(workers, len(groups)),
+                                         mp_context=mp.get_context("fork")) as ex:
+                    futs = [ex.submit(_draw_group, g) for g in groups]
+                    done = dict(pair for f in futs for pair in f.result())
+                return [done[i] for i in everything]
+            except (OSError, BrokenProcessPool):
+                pass  # no worker processes to be had: draw them here
+        return [path for _, path in _draw_group(everything)]
+    finally:
+        _FIGURE_TASKS = []
+
+
+def figure_groups(keys: list[str], workers: int) -> list[list[int]]:
+    """Task indices grouped by key (a case, a variant): the keys dealt round-robin into at
+    most ``workers`` groups in their first-seen order, each group in task order."""
+    order: list[str] = []
+    by_key: dict[str, list[int]] = {}
+    for i, k in enumerate(keys):
+        if k not in by_key:
+            order.append(k)
+            by_key[k] = []
+        by_key[k].append(i)
+    n = max(1, min(workers, len(order)))
+    out: list[list[int]] = [[] for _ in range(n)]
+    for j, k in enumerate(order):
+        out[j % n] += by_key[k]
+    return [sorted(g) for g in out]
+
+
 # ----------------------------------------------------------------------------- lifetimes
 #: Seconds between two looks at the parent's pid by the watchdog thread (no ``prctl``).
 WATCH_PARENT_S = 0.5

@@ -34,6 +34,7 @@ Examples
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +47,14 @@ from dynsurf.engine.simulate import simulate
 from dynsurf.results.result import Result, json_text
 from dynsurf.scenarios.loader import load
 from dynsurf.scenarios.schema import Scenario
-from dynsurf.studies.common import Progress, StudyOutput, fit_width
+from dynsurf.studies.common import (
+    Progress,
+    StudyOutput,
+    default_workers,
+    draw_figures,
+    figure_groups,
+    fit_width,
+)
 
 STUDY = "liu2016"
 SCENARIO = "liu2016/mimo3"
@@ -196,36 +204,45 @@ def _title(scheme: str, res: Result) -> str:
     return f"{scheme}{tail}"
 
 
-def figures(runs: dict[str, Result], fig_dir: Path, fmt: str = "png") -> list[Path]:
+def figures(runs: dict[str, Result], fig_dir: Path, fmt: str = "png", workers: int = 1
+            ) -> list[Path]:
     """Figures in the style of P2 Figs. 2–11 for every run, plus PPC on/off comparisons.
 
     Drawn by :mod:`dynsurf.study_plots` (each line decimated, each time bin keeping its
     extremes) from the full-resolution runs; ``fmt`` is ``"png"``, ``"svg"`` or ``"pdf"``.
+    ``workers`` processes draw them, each law (with and without PPC) in one
+    (:func:`~dynsurf.studies.common.draw_figures`: the same files either way).
     """
     from dynsurf import study_plots as sp
 
-    files: list[Path] = []
-    with sp.recycling():
-        for scheme, res in runs.items():
-            title = _title(scheme, res)
-            files.append(sp.save(sp.mimo_outputs_figure(
-                res, f"cf. P2 Figs. 2-4, outputs and references: {title}"),
-                fig_dir / f"{scheme}_outputs.png", fmt=fmt))
-            figs = "5-7" if "noppc" not in scheme else "9-11"
-            files.append(sp.save(sp.mimo_errors_figure(
-                res, f"cf. P2 Figs. {figs}, errors and prescribed bounds: {title}"),
-                fig_dir / f"{scheme}_errors.png", fmt=fmt))
-            files.append(sp.save(sp.mimo_inputs_figure(
-                res, f"cf. P2 Fig. 8, control inputs: {title}"),
-                fig_dir / f"{scheme}_inputs.png", fmt=fmt))
-        for base in ("liu2016", "liu2016-corrected"):
-            on, off = runs.get(base), runs.get(f"{base}-noppc")
-            if on is None or off is None:
-                continue
-            files.append(sp.save(sp.ppc_comparison_figure(
+    tasks: list[Callable[[], Path]] = []
+    keys: list[str] = []
+
+    def task(law: str, draw: Callable[[], Any], name: str) -> None:
+        tasks.append(lambda: sp.save(draw(), fig_dir / name, fmt=fmt))
+        keys.append(law)
+
+    def run_figures(scheme: str, res: Result) -> None:
+        title = _title(scheme, res)
+        law = scheme.removesuffix("-noppc")
+        figs = "5-7" if "noppc" not in scheme else "9-11"
+        task(law, lambda: sp.mimo_outputs_figure(
+            res, f"cf. P2 Figs. 2-4, outputs and references: {title}"), f"{scheme}_outputs.png")
+        task(law, lambda: sp.mimo_errors_figure(
+            res, f"cf. P2 Figs. {figs}, errors and prescribed bounds: {title}"),
+            f"{scheme}_errors.png")
+        task(law, lambda: sp.mimo_inputs_figure(res, f"cf. P2 Fig. 8, control inputs: {title}"),
+             f"{scheme}_inputs.png")
+
+    for scheme, res in runs.items():
+        run_figures(scheme, res)
+    for base in ("liu2016", "liu2016-corrected"):
+        on, off = runs.get(base), runs.get(f"{base}-noppc")
+        if on is not None and off is not None:
+            task(base, lambda on=on, off=off, base=base: sp.ppc_comparison_figure(
                 on, off, f"cf. P2 Figs. 9-11, errors with and without PPC: {base}"),
-                fig_dir / f"{base}_ppc_vs_noppc.png", fmt=fmt))
-    return files
+                f"{base}_ppc_vs_noppc.png")
+    return draw_figures(tasks, figure_groups(keys, workers), workers)
 
 
 # ----------------------------------------------------------------------------- claims
@@ -432,7 +449,7 @@ def warm_up(sc: Scenario) -> None:
 
 
 def reproduce(out: Path, progress: Progress | None = None, quick: bool = False,
-              fmt: str = "png") -> StudyOutput:
+              fmt: str = "png", workers: int | None = None) -> StudyOutput:
     """Run the four variants, write figures, time series and the table under ``out/liu2016``.
 
     Parameters
@@ -445,6 +462,10 @@ def reproduce(out: Path, progress: Progress | None = None, quick: bool = False,
         Test mode: :data:`QUICK_T_FINAL` s at ``dt = QUICK_DT``.
     fmt : {"png", "svg", "pdf"}
         Format of the figure files.
+    workers : int, optional
+        Processes that draw the figures (default
+        :func:`~dynsurf.studies.common.default_workers`, or 1 in quick mode); the runs are
+        four, one after the other.
 
     Returns
     -------
@@ -465,7 +486,8 @@ def reproduce(out: Path, progress: Progress | None = None, quick: bool = False,
         files += save_run(scheme, res, root / "runs")
         if progress is not None:
             progress(f"{STUDY} {scheme}: {res.status.message}")
-    files += figures(runs, root / "figures", fmt=fmt)
+    n_workers = (1 if quick else default_workers()) if workers is None else max(1, int(workers))
+    files += figures(runs, root / "figures", fmt=fmt, workers=n_workers)
     claims = check_claims(rows, plan[0][1])
     text = fit_width(table_text(rows) + "\n\n" + claims_text(claims, quick))
     files.append(write_text(root / "claims.json", claims_json(claims, quick)))
