@@ -280,10 +280,10 @@ def test_figures_drawn_in_parallel_are_the_same_files_in_the_same_order(tmp_path
     (tmp_path / "two").mkdir()
     tasks1, keys = _figure_tasks(tmp_path / "one")
     tasks2, _ = _figure_tasks(tmp_path / "two")
-    alone = draw_figures(tasks1, figure_groups(keys, 1), 1)
+    alone = draw_figures(tasks1, keys, 1)
     groups = figure_groups(keys, 2)
     assert len(groups) == 2
-    both = draw_figures(tasks2, groups, 2)
+    both = draw_figures(tasks2, keys, 2)
     assert [p.name for p in alone] == [p.name for p in both] == [f"f{i}.png" for i in range(6)]
     for a, b in zip(alone, both, strict=True):
         assert a.read_bytes() == b.read_bytes()
@@ -296,8 +296,8 @@ def test_figures_drawn_in_parallel_are_the_same_files_in_the_same_order(tmp_path
 
 
 def test_a_figure_that_fails_in_a_worker_fails_the_call(tmp_path):
-    from dynsurf.studies.common import draw_figures, figure_groups
+    from dynsurf.studies.common import draw_figures
 
     tasks, keys = _figure_tasks(tmp_path, fail_at=3)
     with pytest.raises(ValueError, match="figure 3 cannot be drawn"):
-        draw_figures(tasks, figure_groups(keys, 2), 2)
+        draw_figures(tasks, keys, 2)

@@ -197,11 +197,12 @@ def _kink_src(t: float, dt: float, i_sw: int, x: np.ndarray, xp: np.ndarray, m: 
     first order in it.  The crossing time ``t + τ`` is bracketed by regula falsi (Illinois),
     each probe a partial RK4 step from ``(t, xp)`` and the signals at its end, until the
     bracket is below ``KINK_TOL·dt``; then two RK4 steps, ``[t, t + τ]`` and
-    ``[t + τ, t + dt]``, each over a smooth right-hand side.  The metrics of the first are
-    added here (``sig_prev`` then holds the signals at ``t + τ``); on return ``x``, ``sig`` and
-    ``qv`` hold the end of the second, and ``ts[0]`` its start, for the caller's accumulator.
-    One ``_rk4`` and one ``signals`` call site serve the probes and both parts, so the family
-    code is inlined once here.  A second kink in the same step is not located.
+    ``[t + τ, t + dt]``, each over a smooth right-hand side (the first is the last probe when
+    that probe set the bracket's upper end: it is not computed again).  The metrics of the
+    first are added here (``sig_prev`` then holds the signals at ``t + τ``); on return ``x``,
+    ``sig`` and ``qv`` hold the end of the second, and ``ts[0]`` its start, for the caller's
+    accumulator.  One ``_rk4`` and one ``signals`` call site serve the probes and both parts,
+    so the family code is inlined once here.  A second kink in the same step is not located.
     """
     nx = x.size
     lo = 0.0
@@ -258,10 +259,14 @@ def _kink_src(t: float, dt: float, i_sw: int, x: np.ndarray, xp: np.ndarray, m: 
                 if side == 1:
                     glo *= 0.5
                 side = 1
-            if hi - lo <= KINK_TOL * dt or probes >= KINK_PROBES:
+            if not (hi - lo <= KINK_TOL * dt or probes >= KINK_PROBES):
+                continue
+            phase = 1
+            if tau != hi:  # the last probe ended below the crossing: step to its upper end
                 tau = hi
-                phase = 1
-        elif phase == 1:
+                continue
+            # else the last probe was the step [t, t + τ] itself: xt, sig and qv hold it
+        if phase == 1:
             for j in range(nx):
                 x[j] = xt[j]
             for j in range(metric_idx.size):

@@ -51,7 +51,7 @@ from dynsurf.studies.common import (
     can_fork,
     default_workers,
     draw_figures,
-    figure_groups,
+    figure_task,
     fit_width,
     series_file,
     split_table,
@@ -768,7 +768,7 @@ def figures(outs: Outcomes, fig_dir: Path, fmt: str = "png", workers: int = 1) -
         for task in _case_figures(outs, case, fig_dir, fmt):
             tasks.append(task)
             keys.append(case)
-    return draw_figures(tasks, figure_groups(keys, workers), workers)
+    return draw_figures(tasks, keys, workers)
 
 
 def _case_figures(outs: Outcomes, case: str, fig_dir: Path, fmt: str
@@ -785,7 +785,7 @@ def _case_figures(outs: Outcomes, case: str, fig_dir: Path, fmt: str
         return []
 
     def task(draw: Callable[[], Any], name: str) -> Callable[[], Path]:
-        return lambda: sp.save(draw(), fig_dir / name, fmt=fmt)
+        return figure_task(draw, fig_dir / name, fmt)
 
     f_tr, f_er, f_in = FIGURES[case]
     desc = sc.scenario.description

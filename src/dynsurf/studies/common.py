@@ -269,26 +269,34 @@ def _draw_group(indices: list[int]) -> list[tuple[int, Path]]:
         return [(i, _FIGURE_TASKS[i]()) for i in indices]
 
 
-def draw_figures(tasks: list[Callable[[], Path]], groups: list[list[int]],
-                 workers: int) -> list[Path]:
-    """Run a study's figure tasks, the groups in parallel forked processes; the paths in order.
+def figure_task(draw: Callable[[], Any], path: Path, fmt: str) -> Callable[[], Path]:
+    """A task for :func:`draw_figures`: draw the figure, write it as ``fmt``, return the path."""
+    from dynsurf import study_plots as sp
 
-    Each task draws and writes one figure and returns its path.  The tasks of a group run in
-    one process inside one :func:`dynsurf.study_plots.recycling` block (a figure of the same
-    shape is reused: the same pixels as a fresh one, so the files are the same however the
-    tasks are grouped).  With ``workers > 1``, more than one group and forking available, up to
-    ``workers`` forked processes draw the groups (the study's results are inherited, not
-    copied), which lets a study's figures use a core another study has finished with; a
-    task's exception is raised here as if it had run here, and if the processes cannot be
-    had or one dies, every task is drawn in this process instead.  Otherwise all tasks run
-    here, in one block.
+    return lambda: sp.save(draw(), path, fmt=fmt)
+
+
+def draw_figures(tasks: list[Callable[[], Path]], keys: list[str], workers: int) -> list[Path]:
+    """Run a study's figure tasks, grouped by key, in parallel forked processes; the paths in
+    task order.
+
+    Each task draws and writes one figure and returns its path (:func:`figure_task`); ``keys``
+    names each task's group (a case, a law), and the keys are dealt between up to ``workers``
+    processes (:func:`figure_groups`).  The tasks of a group run in one process inside one
+    :func:`dynsurf.study_plots.recycling` block (a figure of the same shape is reused: the same
+    pixels as a fresh one, so the files are the same however the tasks are grouped).  With
+    ``workers > 1``, more than one group and forking available, forked processes draw the
+    groups (the study's results are inherited, not copied), which lets a study's figures use a
+    core another study has finished with; a task's exception is raised here as if it had run
+    here, and if the processes cannot be had or one dies, every task is drawn in this process
+    instead.  Otherwise all tasks run here, in one block.
     """
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
     global _FIGURE_TASKS
-    groups = [g for g in groups if g]
-    everything = sorted(i for g in groups for i in g)
+    groups = figure_groups(keys, workers)
+    everything = list(range(len(tasks)))
     _FIGURE_TASKS = list(tasks)
     try:
         if workers > 1 and len(groups) > 1 and can_fork():

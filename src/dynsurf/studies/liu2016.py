@@ -52,7 +52,7 @@ from dynsurf.studies.common import (
     StudyOutput,
     default_workers,
     draw_figures,
-    figure_groups,
+    figure_task,
     fit_width,
 )
 
@@ -219,7 +219,7 @@ def figures(runs: dict[str, Result], fig_dir: Path, fmt: str = "png", workers: i
     keys: list[str] = []
 
     def task(law: str, draw: Callable[[], Any], name: str) -> None:
-        tasks.append(lambda: sp.save(draw(), fig_dir / name, fmt=fmt))
+        tasks.append(figure_task(draw, fig_dir / name, fmt))
         keys.append(law)
 
     def run_figures(scheme: str, res: Result) -> None:
@@ -242,7 +242,7 @@ def figures(runs: dict[str, Result], fig_dir: Path, fmt: str = "png", workers: i
             task(base, lambda on=on, off=off, base=base: sp.ppc_comparison_figure(
                 on, off, f"cf. P2 Figs. 9-11, errors with and without PPC: {base}"),
                 f"{base}_ppc_vs_noppc.png")
-    return draw_figures(tasks, figure_groups(keys, workers), workers)
+    return draw_figures(tasks, keys, workers)
 
 
 # ----------------------------------------------------------------------------- claims
