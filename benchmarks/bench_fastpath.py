@@ -152,6 +152,12 @@ def b1_scenario(dt: float = B1_DT, locate: bool = False) -> ds.Scenario:
                                                      "simulation.locate_kinks": locate})
 
 
+def b1_dopri_scenario(rtol: float) -> ds.Scenario:
+    """B1's run with dynsurf's compiled Dormand–Prince pair at ``rtol`` (atol = rtol · 1e-2)."""
+    return b1_scenario().with_(**{"simulation.solver": "dopri5", "simulation.rtol": rtol,
+                                  "simulation.atol": rtol * ATOL_FACTOR})
+
+
 def rel(a: float, b: float) -> float:
     return abs(a / b - 1.0)
 
@@ -372,6 +378,23 @@ def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
     out["lines"]["dynsurf (record=True)"] = {
         **timed(lambda: ds.simulate(sc), repeats, warmup=1), "IAE": iae,
         "rel_err": rel(iae, ref), "what": "ds.simulate(record=True): all signals kept"}
+    # dynsurf's compiled adaptive pair (solver = "dopri5"), its rtol by the same rule
+    dp_scan: dict[str, Any] = {}
+    for rtol in RTOL_SCAN:
+        r_ = ds.simulate(b1_dopri_scenario(rtol), record=False)
+        dp_scan[f"{rtol:g}"] = {"IAE": r_.metrics()["IAE"],
+                                "rel_err": rel(r_.metrics()["IAE"], ref),
+                                "nfev": r_.settings["nfev"],
+                                "steps_accepted": r_.settings["steps_accepted"],
+                                "steps_rejected": r_.settings["steps_rejected"]}
+    dp_rtol = loosest_ok(RTOL_SCAN, [dp_scan[f"{r:g}"]["rel_err"] for r in RTOL_SCAN],
+                         TARGET_REL) or RTOL_SCAN[-1]
+    sc_dp = b1_dopri_scenario(dp_rtol)
+    out["lines"]["dynsurf dopri5"] = {
+        **timed(lambda: ds.simulate(sc_dp, record=False), repeats, warmup=2),
+        **dp_scan[f"{dp_rtol:g}"], "rtol": dp_rtol, "atol": dp_rtol * ATOL_FACTOR,
+        "tolerance_scan": dp_scan,
+        "what": f"ds.simulate(record=False), solver dopri5 rtol={dp_rtol:g} (same rule)"}
     # scipy: output every 1e-3 s (the accuracy is that of the quadrature on that grid too)
     t_eval = np.arange(int(round(5.0 / 1e-3)) + 1) * 1e-3
     loop = Loop(b1_scenario(1e-3))
@@ -451,14 +474,20 @@ B2_DRAWS = {p: ("rel_uniform", -0.3, 0.3)
 
 
 def _b2_once(base: ds.Scenario, n: int, seed: int, workers: int,
-             general: bool = False) -> dict[str, Any]:
-    """One B2 batch: wall, process CPU, the calling thread's CPU, load before and after."""
+             general: bool = False, single: bool = False) -> dict[str, Any]:
+    """One B2 batch: wall, process CPU, the calling thread's CPU, load before and after.
+
+    ``general``: every run validated and packed (the path before slot writes); ``single``:
+    one run per hand-over to the workers (the pipeline before chunks).
+    """
     from dynsurf.engine import batch
 
     ovs = batch.draw_overrides(base, B2_DRAWS, n, seed)  # drawing is not the batch's work
-    saved = batch._SLOT_PATH
-    if general:  # every run validated and packed (the path before slot writes)
+    saved, saved_chunk = batch._SLOT_PATH, batch.chunk_size
+    if general:
         batch._SLOT_PATH = batch.re.compile(r"(?!)")
+    if single:
+        batch.chunk_size = lambda n, nthreads: 1
     load0 = os.getloadavg()[0]
     try:
         t0, c0, m0 = time.perf_counter(), time.process_time(), time.thread_time()
@@ -466,7 +495,7 @@ def _b2_once(base: ds.Scenario, n: int, seed: int, workers: int,
         wall = time.perf_counter() - t0
         cpu, main_cpu = time.process_time() - c0, time.thread_time() - m0
     finally:
-        batch._SLOT_PATH = saved
+        batch._SLOT_PATH, batch.chunk_size = saved, saved_chunk
     codes = [st.name for st in br.status]
     return {"wall_s": wall, "cpu_s": cpu, "main_thread_cpu_s": main_cpu,
             "cpu_per_run_ms": cpu / n * 1e3, "kernel_sum_s": br.kernel_time_s,
@@ -492,6 +521,9 @@ def b2(n: int, repeats: int, workers: int | None, dt: float = B1_DT,
         runs[f"{nw} workers"].append(_b2_once(base, n, r, nw))
         runs["1 worker"].append(_b2_once(base, n, r, 1))
     runs[f"{nw} workers, general path"] = [_b2_once(base, n, 0, nw, general=True)]
+    # the hand-over before chunks (one run at a time), both settings back to back
+    runs[f"{nw} workers, one run per hand-over"] = [_b2_once(base, n, 0, nw, single=True)]
+    runs["1 worker, one run per hand-over"] = [_b2_once(base, n, 0, 1, single=True)]
     out: dict[str, Any] = {"runs": n, "dt": dt, "locate_kinks": locate, "workers": nw,
                            "what": "ds.simulate_batch, m, c, k ~ nominal·(1 + U(−0.3, 0.3)), "
                                    "record=False (overrides drawn beforehand)"}
@@ -504,6 +536,9 @@ def b2(n: int, repeats: int, workers: int | None, dt: float = B1_DT,
                                                             for x in rs),
                      "all": rs}
     out["speedup_wall_min"] = out["1 worker"]["wall_min_s"] / out[f"{nw} workers"]["wall_min_s"]
+    out["speedup_one_run_per_hand_over"] = (out["1 worker, one run per hand-over"]["wall_min_s"]
+                                            / out[f"{nw} workers, one run per hand-over"]
+                                            ["wall_min_s"])
     main = out[f"{nw} workers"]  # the keys earlier versions of this entry had
     out.update(median_s=main["wall_median_s"], min_s=main["wall_min_s"],
                cpu_median_s=main["cpu_median_s"], per_run_ms=main["wall_median_s"] / n * 1e3,
@@ -519,7 +554,7 @@ B3_MARGIN_TOL = 1e-4  # absolute, on each subsystem's minimum envelope margin
 B3_RMS_TOL = 1e-3  # relative, on each subsystem's RMS tracking error
 
 
-def _b3_summary(dt: float) -> dict[str, float]:
+def _b3_summary(dt: float, solver: dict[str, Any] | None = None) -> dict[str, float]:
     """Minimum margin and RMS e of each subsystem of the corrected P2 run at ``dt``.
 
     The minimum margin is the running minimum the loop tracks at every step (its last
@@ -532,7 +567,7 @@ def _b3_summary(dt: float) -> dict[str, float]:
     """
     sc = ds.scenario("liu2016/mimo3").with_(**{
         "controller.variant": "corrected", "simulation.dt": dt,
-        "simulation.record_every": max(1, int(round(1e-3 / dt)))})
+        "simulation.record_every": max(1, int(round(1e-3 / dt))), **(solver or {})})
     res = ds.simulate(sc, on_failure="ignore")
     out: dict[str, float] = {"ok": float(res.ok)}
     for j in (1, 2, 3):
@@ -541,18 +576,40 @@ def _b3_summary(dt: float) -> dict[str, float]:
     return out
 
 
+def _b3_err(got: dict[str, float], ref: dict[str, float]) -> float:
+    """B3's accuracy measure: the largest error over its tolerance (≤ 1 meets the target)."""
+    err = max([abs(got[f"min_margin{j}"] - ref[f"min_margin{j}"]) / B3_MARGIN_TOL
+               for j in (1, 2, 3)]
+              + [rel(got[f"RMS_e{j}"], ref[f"RMS_e{j}"]) / B3_RMS_TOL for j in (1, 2, 3)])
+    return err if got["ok"] else math.inf
+
+
+def b3_dopri_solver(rtol: float) -> dict[str, Any]:
+    """The overrides of B3's run with the compiled Dormand–Prince pair (atol = rtol · 1e-2)."""
+    return {"simulation.solver": "dopri5", "simulation.rtol": rtol,
+            "simulation.atol": rtol * ATOL_FACTOR}
+
+
 def b3_accuracy() -> dict[str, Any]:
-    """dt of the corrected P2 run by the loosest-ok rule: margins within 1e-4, RMS within 0.1 %."""
+    """dt of the corrected P2 run by the loosest-ok rule: margins within 1e-4, RMS within 0.1 %.
+
+    The same rule picks the rtol of the run with the compiled adaptive pair (``dopri5``).
+    """
     ref = _b3_summary(B3_REF_DT)
     scan: dict[str, Any] = {}
     for dt in B3_DT_SCAN:
         got = _b3_summary(dt)
-        err = max([abs(got[f"min_margin{j}"] - ref[f"min_margin{j}"]) / B3_MARGIN_TOL
-                   for j in (1, 2, 3)]
-                  + [rel(got[f"RMS_e{j}"], ref[f"RMS_e{j}"]) / B3_RMS_TOL for j in (1, 2, 3)])
-        scan[f"{dt:g}"] = {**got, "err_over_tol": err if got["ok"] else math.inf}
+        scan[f"{dt:g}"] = {**got, "err_over_tol": _b3_err(got, ref)}
     dt = loosest_ok(B3_DT_SCAN, [scan[f"{d:g}"]["err_over_tol"] for d in B3_DT_SCAN], 1.0)
+    dp_scan: dict[str, Any] = {}
+    for rtol in RTOL_SCAN:
+        got = _b3_summary(1e-3, b3_dopri_solver(rtol))
+        dp_scan[f"{rtol:g}"] = {**got, "err_over_tol": _b3_err(got, ref)}
+    dp_rtol = loosest_ok(RTOL_SCAN, [dp_scan[f"{r:g}"]["err_over_tol"] for r in RTOL_SCAN],
+                         1.0)
     return {"reference": {"dt": B3_REF_DT, **ref}, "dt_scan": scan,
+            "dopri5_rtol_scan": dp_scan,
+            "dopri5_rtol": dp_rtol if dp_rtol is not None else min(RTOL_SCAN),
             "dt": dt if dt is not None else min(B3_DT_SCAN),
             "rule": f"loosest dt from which every finer scanned dt has every min margin within "
                     f"{B3_MARGIN_TOL:g} and every RMS e within {B3_RMS_TOL:.1%} of dt="
@@ -569,6 +626,9 @@ def b3(repeats: int) -> dict[str, Any]:
     for label, ov in (("corrected (equal accuracy)",
                        {"controller.variant": "corrected", "simulation.dt": acc["dt"]}),
                       ("corrected (reaches 15 s)", {"controller.variant": "corrected"}),
+                      ("corrected, dopri5 (equal accuracy)",
+                       {"controller.variant": "corrected",
+                        **b3_dopri_solver(acc["dopri5_rtol"])}),
                       ("printed (stops early)", {})):
         sc = ds.scenario("liu2016/mimo3").with_(**ov)
         res = ds.simulate(sc, record=False, on_failure="ignore")
@@ -585,15 +645,29 @@ def b3(repeats: int) -> dict[str, Any]:
                       "status": res.status.message, "t_final": sc.simulation.t_final,
                       "dt": sc.simulation.dt,
                       "ns_per_step_kernel": km / max(steps, 1) * 1e9}
+        if sc.simulation.solver == "dopri5":  # steps_done counts the recorded points
+            out[label].update(rtol=sc.simulation.rtol, atol=sc.simulation.atol,
+                              nfev=res.settings["nfev"],
+                              steps_accepted=res.settings["steps_accepted"],
+                              steps_rejected=res.settings["steps_rejected"])
+            del out[label]["ns_per_step_kernel"]
     return out
 
 
 # ----------------------------------------------------------------------------- B4
-def _run_cli(args: list[str], env: dict[str, str], timeout: float) -> tuple[float, int, str]:
+def _run_cli(args: list[str], env: dict[str, str], timeout: float,
+             cpu: list[float] | None = None) -> tuple[float, int, str]:
+    """Run a command: ``(wall, return code, output tail)``; its CPU time (user + system of it
+    and its children, e.g. the study workers) is appended to ``cpu`` if given."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run(args, capture_output=True, text=True, env=env, timeout=timeout,
                        check=False)
-    return time.perf_counter() - t0, p.returncode, (p.stderr or p.stdout)[-500:]
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if cpu is not None:
+        cpu.append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
+    return wall, p.returncode, (p.stderr or p.stdout)[-500:]
 
 
 COMPILE_ONLY = ("import dynsurf as ds; "
@@ -609,17 +683,21 @@ def b4(cold_repeats: int, warm_repeats: int, study: str) -> dict[str, Any]:
                                                   "reproduce", study]
     out: dict[str, Any] = {"command": " ".join(["dynsurf", "reproduce", study, "--out", "DIR"])}
     cold, warm, comp = [], [], []
+    cold_cpu: list[float] = []
+    warm_cpu: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(cold_repeats):
             cache = Path(tmp) / f"cache{r}"
             env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
-            wall, rc, tail = _run_cli([*cmd, "--out", str(Path(tmp) / f"out{r}")], env, 3600)
+            wall, rc, tail = _run_cli([*cmd, "--out", str(Path(tmp) / f"out{r}")], env, 3600,
+                                      cold_cpu)
             if rc != 0:
                 return {**out, "error": tail}
             cold.append(wall)
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "cache0"))
         for r in range(warm_repeats):
-            wall, rc, tail = _run_cli([*cmd, "--out", str(Path(tmp) / f"warm{r}")], env, 3600)
+            wall, rc, tail = _run_cli([*cmd, "--out", str(Path(tmp) / f"warm{r}")], env, 3600,
+                                      warm_cpu)
             if rc != 0:
                 return {**out, "error": tail}
             warm.append(wall)
@@ -631,8 +709,11 @@ def b4(cold_repeats: int, warm_repeats: int, study: str) -> dict[str, Any]:
             comp.append(wall)
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "compile0"))
         imp, _, _ = _run_cli([sys.executable, "-c", COMPILE_ONLY], env, 600)
-    out["cold"] = {"median_s": statistics.median(cold), "min_s": min(cold), "all_s": cold}
-    out["warm"] = {"median_s": statistics.median(warm), "min_s": min(warm), "all_s": warm}
+    # wall, and the CPU time of the command with its worker processes (both cores' work)
+    out["cold"] = {"median_s": statistics.median(cold), "min_s": min(cold), "all_s": cold,
+                   "cpu_median_s": statistics.median(cold_cpu), "all_cpu_s": cold_cpu}
+    out["warm"] = {"median_s": statistics.median(warm), "min_s": min(warm), "all_s": warm,
+                   "cpu_median_s": statistics.median(warm_cpu), "all_cpu_s": warm_cpu}
     out["compile_only_cold"] = {"median_s": statistics.median(comp), "all_s": comp,
                                 "what": "fresh process: import + one tiny P1 and P2 run, "
                                         "empty numba cache"}
@@ -861,21 +942,25 @@ def report(res: dict[str, Any]) -> str:
     if "B2" in res:
         v = res["B2"]
         nw = v["workers"]
-        for name in (f"{nw} workers", "1 worker", f"{nw} workers, general path"):
+        for name in (f"{nw} workers", "1 worker", f"{nw} workers, general path",
+                     f"{nw} workers, one run per hand-over", "1 worker, one run per hand-over"):
             x = v[name]
             lines.append(f"B2  {v['runs']} runs, {name:26s}: wall min {fmt_s(x['wall_min_s'])} "
                          f"median {fmt_s(x['wall_median_s'])}, CPU {fmt_s(x['cpu_median_s'])} "
                          f"({x['cpu_per_run_ms']:.2f} ms/run; calling thread "
                          f"{fmt_s(x['main_thread_cpu_s'])})")
-        lines.append(f"B2  speedup (wall minima) {v['speedup_wall_min']:.2f}x")
+        lines.append(f"B2  speedup (wall minima) {v['speedup_wall_min']:.2f}x; one run per "
+                     f"hand-over {v['speedup_one_run_per_hand_over']:.2f}x")
     if "B3" in res:
         for name, v in res["B3"].items():
             if name in ("loadavg_before_after", "when", "accuracy"):
                 continue
             if isinstance(v, dict) and "median_s" in v:
+                work = (f"{v['steps_done']} steps, {v['ns_per_step_kernel']:.0f} ns/step"
+                        if "ns_per_step_kernel" in v else
+                        f"rtol {v['rtol']:g}, {v['nfev']} evaluations")
                 lines.append(f"B3  {name:30s} CPU median {fmt_s(v['cpu_median_s'])} (kernel "
-                             f"{fmt_s(v['kernel_median_s'])}, {v['steps_done']} steps, "
-                             f"{v['ns_per_step_kernel']:.0f} ns/step) {v['status']}")
+                             f"{fmt_s(v['kernel_median_s'])}, {work}) {v['status']}")
             else:
                 lines.append(f"B3  {name}: {v}")
     if "B4" in res:

@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import threading
 import tracemalloc
 
 import numpy as np
@@ -90,6 +91,75 @@ def test_one_worker_and_two_workers_agree_exactly():
     assert one.metrics == two.metrics
     assert all(np.array_equal(a, b) for a, b in zip(one.final_state, two.final_state,
                                                      strict=True))
+
+
+def test_runs_handed_over_in_chunks_equal_the_runs_alone(monkeypatch):
+    """Chunks of three (not a divisor of the eight runs) over two workers: same bits."""
+    from dynsurf.engine import batch
+
+    monkeypatch.setattr(batch, "chunk_size", lambda n, nthreads: 3)
+    base = _base(0.3)
+    br = ds.simulate_batch(base, MIXED, workers=2)
+    _assert_same_as_alone(br, [base.with_(**ov) for ov in MIXED], False)
+
+
+def test_chunk_size_keeps_eight_chunks_per_worker_and_a_bounded_chunk():
+    from dynsurf.engine.batch import MAX_CHUNK, chunk_size
+
+    for n in (1, 7, 16, 100, 257, 10_000, 10**6):
+        for nthreads in (1, 2, 4):
+            c = chunk_size(n, nthreads)
+            assert 1 <= c <= MAX_CHUNK
+            if c > 1:
+                assert n // c >= 8 * nthreads
+    assert chunk_size(10_000, 2) == MAX_CHUNK
+    assert chunk_size(10, 2) == 1
+
+
+@pytest.mark.parametrize(("n", "chunk", "nthreads"),
+                         [(10, 3, 2), (7, 1, 1), (32, 32, 2), (5, 8, 2), (0, 4, 2)])
+def test_pipeline_finishes_every_item_once(n, chunk, nthreads):
+    from dynsurf.engine.batch import _pipeline
+
+    seen: list[int] = []
+    lock = threading.Lock()
+
+    def finish(i: int) -> None:
+        with lock:
+            seen.append(i)
+
+    _pipeline(n, lambda i: (i,), finish, nthreads, chunk)
+    assert sorted(seen) == list(range(n))
+
+
+def test_pipeline_error_while_preparing_still_finishes_what_was_prepared():
+    from dynsurf.engine.batch import _pipeline
+
+    seen: list[int] = []
+
+    def prepare(i: int) -> tuple[int] | None:
+        if i == 7:
+            raise ValueError("run 7 is bad")
+        return None if i == 3 else (i,)  # None: a run recorded as invalid by prepare
+
+    with pytest.raises(ValueError, match="run 7 is bad"):
+        _pipeline(12, prepare, seen.append, 2, 4)  # 0-3 handed over, 4-6 in the buffer
+    assert sorted(seen) == [0, 1, 2, 4, 5, 6]
+
+
+def test_pipeline_error_while_finishing_stops_the_rest():
+    from dynsurf.engine.batch import _pipeline
+
+    seen: list[int] = []
+
+    def finish(i: int) -> None:
+        if i == 2:
+            raise RuntimeError("finish 2 failed")
+        seen.append(i)
+
+    with pytest.raises(RuntimeError, match="finish 2 failed"):
+        _pipeline(400, lambda i: (i,), finish, 1, 4)
+    assert seen == [0, 1]  # one worker, in order: nothing after the failure ran
 
 
 def test_record_false_keeps_nothing_proportional_to_steps():

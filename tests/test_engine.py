@@ -193,6 +193,24 @@ def test_python_plant_runs_the_same_loop():
         ds.simulate(sc, plant=PythonPlant(lambda t, x, v, p: x, order=3, x0=[0, 0, 0]))
 
 
+@pytest.mark.parametrize("mode", ["closed_form", "ode"])
+def test_python_plant_behind_an_actuator_chain_with_memory(mode):
+    """The chain's step end evaluates the law through the Python plant too (it once called
+    the compiled plant's address, which a Python plant does not have: a crash)."""
+    sc = ds.scenario("cross/chen2016-smd-backlash").with_(**{
+        "simulation.t_final": 0.3, "actuator[0].mode": mode})
+    assert sc.actuator_list()[0].type == "backlash_hysteresis"
+    m, c, k, a, w = (sc.plant.params[n] for n in ("m", "c", "k", "E_amp", "E_omega"))
+
+    def f(t, x, v, prm):
+        return np.array([x[1], (-k * x[0] - c * x[1] + v) / m + a * math.sin(w * t)])
+
+    res_py = ds.simulate(sc, plant=PythonPlant(f, order=2, x0=list(sc.plant.x0)))
+    res = ds.simulate(sc)
+    assert res_py.ok and res.ok and res_py.settings["engine"].startswith("interpreted")
+    assert np.allclose(res_py.data, res.data, rtol=1e-12, atol=1e-12)
+
+
 def test_python_plant_rejects_bad_callables():
     with pytest.raises(ValueError, match="plant.f"):
         PythonPlant(3, order=2, x0=[0.0, 0.0])

@@ -146,3 +146,37 @@ def test_the_kink_step_is_compiled_only_when_used():
     # the plain variant's kink branches are pruned at compile time (a constant global)
     assert k_plain.py_func.__globals__["_LOCATE_KINKS"] is False
     assert k_on.py_func.__globals__["_LOCATE_KINKS"] is True
+
+
+def test_a_partial_step_given_its_first_stage_is_the_same_step():
+    """The kink step's partial steps from the step's start reuse its stage 1 (``kk[0]``) and
+    evaluate only stages 2–4: the same step to the last bit, even when the work array's
+    caches hold another point (a probe's end) in between."""
+    from dynsurf.core.layout import IP_NSIG, IP_NW
+    from dynsurf.engine import dispatch, kernel
+
+    pk = pack(ds.scenario(SMD).with_(**{"actuator.v_max": 4.0}))
+    fam = dispatch.family(pk.ip)
+    rk4 = kernel.loop_functions("test_k1", fam)[0].__globals__["_rk4"]
+    x, m = pk.x0.copy(), pk.m0.copy()
+    w, info = np.zeros(int(pk.ip[IP_NW])), np.zeros(4)
+    assert fam.init(0.0, x, m, pk.p, pk.ip, w, info) == 0
+    midx = pk.metric_idx
+    steps = []
+    for given in (False, True):
+        kk, ss, qv = np.zeros((5, x.size)), np.zeros(int(pk.ip[IP_NSIG])), np.zeros((2, 2))
+        if given:
+            fam.rhs(0.0, x, m, pk.p, pk.ip, kk[0], w, False, info)
+            fam.signals(0.003, x + 0.01, m, pk.p, pk.ip, ss, w, False, info)
+        st = rk4(0.0, 2e-3, x, m, pk.p, pk.ip, w, kk, False, info, ss, midx, qv, given)
+        steps.append((st, kk.copy(), qv.copy()))
+    (st0, kk0, qv0), (st1, kk1, qv1) = steps
+    assert st0 == st1 == 0
+    assert np.array_equal(kk0, kk1) and np.array_equal(qv0, qv1)
+    assert not np.array_equal(kk0[4], x)  # it stepped
+    # the given stage 1 is used, not evaluated again: another kk[0] gives another step
+    kk, ss, qv = np.zeros((5, x.size)), np.zeros(int(pk.ip[IP_NSIG])), np.zeros((2, 2))
+    kk[0] = 2.0 * kk0[0] + 1.0
+    assert rk4(0.0, 2e-3, x, m, pk.p, pk.ip, w, kk, False, info, ss, midx, qv, True) == 0
+    assert np.array_equal(kk[0], 2.0 * kk0[0] + 1.0)
+    assert not np.array_equal(kk[4], kk0[4])

@@ -82,8 +82,18 @@ def test_bad_measurements_are_one_line_errors_and_change_nothing():
             ctl.step(0.01, meas)
         assert "\n" not in str(err.value) and "measurement" in str(err.value)
         np.testing.assert_array_equal(ctl.state, before)
-    with pytest.raises(ValueError, match="must be after the previous sample"):
-        ctl.step(0.0, [0.0, 0.0])
+    for t in (0.0, -1.0, np.inf, np.nan, [0.01], "0.01", None):  # not a later finite time
+        with pytest.raises(ValueError, match="controller.step: t = .* must be a finite number "
+                                             "after the previous sample t = 0.0") as err:
+            ctl.step(t, [0.0, 0.0])
+        assert "\n" not in str(err.value)
+        np.testing.assert_array_equal(ctl.state, before)
+    for t0 in (np.nan, np.inf, "soon", [0.0]):
+        with pytest.raises(ValueError, match="controller.reset t0 must be a finite number"):
+            ctl.reset(t0, [0.0, 0.0])
+        with pytest.raises(ValueError, match="plant.reset t0 must be a finite number"):
+            ds.PlantSimulator(ds.scenario("chen2016/smd-case1")).reset(t0)
+    np.testing.assert_array_equal(ctl.state, before)
     u = ctl.step(0.01, [0.0, 0.0])
     assert np.all(np.isfinite(u)) and u.shape == (1,)
 

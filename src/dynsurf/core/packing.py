@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -74,8 +76,19 @@ class Packed:
     control_names: list[str] = field(default_factory=list)
     extra: dict[str, Any] = field(default_factory=dict)
 
-    @property
+    @functools.cached_property
     def metric_idx(self) -> np.ndarray:
-        """Indices of :attr:`metric_signals` in the signal vector."""
+        """Indices of :attr:`metric_signals` in the signal vector (computed once per layout:
+        a :meth:`with_p` copy shares it, so a batch's slot-written runs do not rebuild it)."""
         return np.array([self.signal_names.index(s) for s in self.metric_signals],
                         dtype=np.int64)
+
+    def with_p(self, p: np.ndarray) -> Packed:
+        """A copy with the parameter vector ``p`` and every other attribute shared.
+
+        The batch's slot writes (:class:`dynsurf.engine.batch._SlotWriter`) build one per
+        run: a plain copy of the attributes, without the dataclass constructor.
+        """
+        new = copy.copy(self)
+        new.p = p
+        return new

@@ -4,9 +4,10 @@
 hands it to :func:`dynsurf.engine.simulate.run_packed`, the function that starts every
 compiled run, :func:`dynsurf.simulate` included.  The family kernels are compiled with
 ``nogil=True``, so ``workers`` threads run kernels in parallel while the calling thread
-prepares the next runs.  Each run therefore performs the same operations in the same order
-as when it is run alone, and its metrics, status, final state and signals are equal to the
-last bit (``tests/test_batch.py``), whatever the number of threads.  No second compiled loop
+prepares the next runs and hands them over in chunks (:func:`chunk_size`).  Each run
+therefore performs the same operations in the same order as when it is run alone, and its
+metrics, status, final state and signals are equal to the last bit (``tests/test_batch.py``),
+whatever the number of threads.  No second compiled loop
 exists for batches (a ``prange`` loop over the kernel took as long to compile as the kernel
 itself).
 
@@ -33,7 +34,7 @@ import re
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numba
@@ -322,6 +323,10 @@ class _SlotWriter:
         self.data = scenario_dict(base)
         self.pk0: Packed | None = None
         self.ks0: KernelSettings | None = None
+        #: the base's layout key (:func:`_group_key`) and compiled kernel, which every
+        #: slot-written run shares: looked up once, not per run
+        self.group_key: tuple[Any, ...] = ()
+        self.kernel: Any = None
         self.slots: dict[frozenset[str], dict[str, int] | None] = {}
         self.fast = 0
         #: (gain parameters, gain test, parameter order) of P1's input-gain check, built once
@@ -332,6 +337,8 @@ class _SlotWriter:
         if self.pk0 is None:
             self.pk0 = pack(self.base)
             self.ks0 = kernel_settings(self.base)
+            self.group_key = _group_key(self.pk0, self.ks0, False)
+            self.kernel = dispatch.kernel_for(self.pk0.ip)
         assert self.ks0 is not None
         return self.pk0, self.ks0
 
@@ -389,7 +396,7 @@ class _SlotWriter:
         for path, v in ov.items():
             p[slots[path]] = float(v)
         self.fast += 1
-        return replace(pk0, p=p), ks0
+        return pk0.with_p(p), ks0
 
     def _values_allowed(self, ov: dict[str, Any]) -> bool:
         """The value-dependent check the schema runs on plant parameters (P1's input gain
@@ -569,10 +576,9 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
     def prepare(i: int) -> tuple[int, Scenario | None, Packed, KernelSettings, Any] | None:
         if fast is not None:
             got = fast(i)
-            if got is not None:
-                pk, ks = got
-                layouts.add(_group_key(pk, ks, record))
-                return i, None, pk, ks, dispatch.kernel_for(pk.ip)
+            if got is not None:  # the base's layout and kernel (record is False here)
+                layouts.add(fast.group_key)
+                return i, None, *got, fast.kernel
         try:
             sc = make(i)
             if plant is None:
@@ -609,40 +615,67 @@ def simulate_batch(base: Scenario | None, overrides: Sequence[dict[str, Any]] | 
 _STOP = object()
 
 
+#: Most runs per chunk of :func:`_pipeline` (see :func:`chunk_size`).
+MAX_CHUNK = 32
+
+
+def chunk_size(n: int, nthreads: int) -> int:
+    """Runs per hand-over between the preparing thread and the workers.
+
+    A hand-over wakes a thread (a lock, a condition variable, the GIL passed on): per run it
+    cost the preparing thread more than preparing a slot-written run (docs/performance.md,
+    B2).  Chunks of up to :data:`MAX_CHUNK` runs make it once per chunk; where the batch is
+    large enough, it keeps at least eight chunks per worker, so that the last chunk to finish
+    leaves the other workers idle for at most an eighth of their share.
+    """
+    return max(1, min(MAX_CHUNK, n // (8 * nthreads)))
+
+
 def _pipeline(n: int, prepare: Callable[[int], Any], finish: Callable[..., None],
-              nthreads: int) -> None:
+              nthreads: int, chunk: int | None = None) -> None:
     """Prepare items ``0 … n-1`` in this thread and finish them in ``nthreads`` threads.
 
     Preparing (validation, packing) holds the GIL; finishing is mostly a kernel call that
-    releases it, so the two overlap.  The first exception, from either side, stops the
-    pipeline and is raised here once every thread has ended.
+    releases it, so the two overlap.  Items travel in chunks of ``chunk`` consecutive ones
+    (default :func:`chunk_size`); which thread finishes an item changes nothing in it.  The
+    first exception, from either side, stops the pipeline and is raised here once every
+    thread has ended; the items prepared before an exception in ``prepare`` still finish.
     """
-    todo: queue.Queue[Any] = queue.Queue(maxsize=4 * nthreads + 8)
+    size = chunk_size(n, nthreads) if chunk is None else chunk
+    todo: queue.Queue[Any] = queue.Queue(maxsize=2 * nthreads + 2)
     errors: list[BaseException] = []
     failed = threading.Event()
 
     def work() -> None:
         while True:
-            item = todo.get()
-            if item is _STOP:
+            items = todo.get()
+            if items is _STOP:
                 return
-            if failed.is_set() or item is None:
-                continue  # drain, or an invalid run recorded by prepare
-            try:
-                finish(*item)
-            except BaseException as err:  # noqa: BLE001 - re-raised by the caller
-                errors.append(err)
-                failed.set()
+            for item in items:
+                if failed.is_set():
+                    break  # drain
+                if item is None:
+                    continue  # an invalid run recorded by prepare
+                try:
+                    finish(*item)
+                except BaseException as err:  # noqa: BLE001 - re-raised by the caller
+                    errors.append(err)
+                    failed.set()
+                    break
 
     threads = [threading.Thread(target=work, name=f"dynsurf-batch-{k}", daemon=True)
                for k in range(nthreads)]
     for th in threads:
         th.start()
+    buf: list[Any] = []
     try:
         for i in range(n):
             if failed.is_set():
                 break
-            todo.put(prepare(i))
+            buf.append(prepare(i))
+            if len(buf) == size:
+                todo.put(buf)
+                buf = []
     except BaseException as err:
         # an invalid run stops the preparing; the runs already prepared still finish (their
         # results reach the caller, e.g. in BatchError.partial), unless it was an interrupt
@@ -650,6 +683,8 @@ def _pipeline(n: int, prepare: Callable[[int], Any], finish: Callable[..., None]
         if not isinstance(err, Exception):
             failed.set()
     finally:
+        if buf:
+            todo.put(buf)
         for _ in threads:
             todo.put(_STOP)
         for th in threads:

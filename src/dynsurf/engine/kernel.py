@@ -114,7 +114,7 @@ def _sample_src(t: float, x: np.ndarray, m: np.ndarray, p: np.ndarray, ip: np.nd
 def _rk4_src(t: float, dt: float, x: np.ndarray, m: np.ndarray, p: np.ndarray,
              ip: np.ndarray, w: np.ndarray, kk: np.ndarray, use_held: bool,
              info: np.ndarray, ss: np.ndarray, metric_idx: np.ndarray,
-             qv: np.ndarray) -> int:
+             qv: np.ndarray, k1_given: bool) -> int:
     """One classical RK4 step of the closed loop from ``(t, x)``; the new state in ``kk[4]``.
 
     The engine's only fixed-step scheme, shared by the kernel and the step-by-step drivers
@@ -128,12 +128,18 @@ def _rk4_src(t: float, dt: float, x: np.ndarray, m: np.ndarray, p: np.ndarray,
     receives the mean of the metric signals at the two midpoint stages and ``qv[1]`` their
     values at the end stage (:func:`dynsurf.metrics.acc_step` combines them with the RK4
     weights).
+
+    ``k1_given``: ``kk[0]`` already holds the stage-1 derivative at ``(t, x)`` (the kink
+    step's partial steps from the start of the step they redo); stage 1 is not evaluated
+    again, and the result is the same to the last bit.
     """
     nx = x.size
     xt = kk[4]
     st = OK
     for s in range(4):
         if s == 0:
+            if k1_given:
+                continue
             for j in range(nx):
                 xt[j] = x[j]
             ts_ = t
@@ -143,8 +149,7 @@ def _rk4_src(t: float, dt: float, x: np.ndarray, m: np.ndarray, p: np.ndarray,
             for j in range(nx):
                 xt[j] = x[j] + h * kp[j]
             ts_ = t + h
-        r = fam_rhs(ts_, xt, m, p, ip, kk[s], w, use_held, info)
-        st = r if s == 0 else max(st, r)
+        st = max(st, fam_rhs(ts_, xt, m, p, ip, kk[s], w, use_held, info))
         if s > 0 and metric_idx.size > 0:
             fam_stage_signals(ts_, xt, m, p, ip, ss, w, use_held, info)
             for j in range(metric_idx.size):
@@ -195,7 +200,8 @@ def _kink_src(t: float, dt: float, i_sw: int, x: np.ndarray, xp: np.ndarray, m: 
     The step was taken whole and the sign of ``g[i_sw]`` changed over it (a saturation reached
     its limit, ...): the right-hand side is only continuous there, and RK4 across the kink is
     first order in it.  The crossing time ``t + τ`` is bracketed by regula falsi (Illinois),
-    each probe a partial RK4 step from ``(t, xp)`` and the signals at its end, until the
+    each probe a partial RK4 step from ``(t, xp)`` (stage 1 is the whole step's, still in
+    ``kk[0]``: stages 2–4 only) and the signals at its end, until the
     bracket is below ``KINK_TOL·dt``; then two RK4 steps, ``[t, t + τ]`` and
     ``[t + τ, t + dt]``, each over a smooth right-hand side (the first is the last probe when
     that probe set the bracket's upper end: it is not computed again).  The metrics of the
@@ -229,8 +235,10 @@ def _kink_src(t: float, dt: float, i_sw: int, x: np.ndarray, xp: np.ndarray, m: 
             t_a = t + tau
             h = dt - tau
             src = x
+        # from (t, xp), stage 1 is the whole step's: kk[0] still holds it (stages 2-4 and
+        # the end state are all a partial step writes)
         st = _rk4(t_a, h, src, m, p, ip, w, kk, runtime_flag(False), info, sig_stage,
-                  metric_idx, qv)
+                  metric_idx, qv, phase != 2)
         if st != OK:
             return st
         xt = kk[4]
@@ -389,7 +397,8 @@ def _run_kernel_src(x0: np.ndarray, m0: np.ndarray, p: np.ndarray, ip: np.ndarra
             st = _sample(t, x, m, p, ip, w, k1, ts, info)
             if st != OK:
                 break
-        st = _rk4(t, dt, x, m, p, ip, w, kk, sampled, info, sig_stage, metric_idx, qv)
+        st = _rk4(t, dt, x, m, p, ip, w, kk, sampled, info, sig_stage, metric_idx, qv,
+                  runtime_flag(False))
         if st != OK:
             break
         t_new = t0 + (k + 1) * dt

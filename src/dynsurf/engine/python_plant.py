@@ -101,16 +101,23 @@ def _rebind(func: Any, **names: Any) -> types.FunctionType:
 
 
 def interpreted_kernel(plant: PythonPlant) -> Callable[..., int]:
-    """The kernel's own code, interpreted, with the P1 family's plant calls bound to ``plant``."""
+    """The kernel's own code, interpreted, with the P1 family's plant calls bound to ``plant``.
+
+    Every family function whose code names the law evaluation or the plant call is rebound
+    (found from its code, not listed: a compiled one left in would call the plant by an
+    address a Python plant does not have); the others only read the work array and stay
+    compiled.
+    """
     ev = _rebind(chen2016._evaluate, call_plant=plant.call)
-    fam = types.SimpleNamespace(
-        init=_rebind(chen2016.init, _evaluate=ev),
-        rhs=_rebind(chen2016.rhs, _evaluate=ev, call_plant=plant.call),
-        control=_rebind(chen2016.control, _evaluate=ev),
-        step_end=chen2016.step_end,
-        signals=_rebind(chen2016.signals, _evaluate=ev),
-        stage_signals=chen2016.stage_signals,
-        switching=chen2016.switching,  # reads the work array only: no plant call
-    )
+
+    def bound(name: str) -> Any:
+        fn = getattr(chen2016, name)
+        names = getattr(fn, "py_func", fn).__code__.co_names
+        if "_evaluate" in names or "call_plant" in names:
+            return _rebind(fn, _evaluate=ev, call_plant=plant.call)
+        return fn
+
+    fam = types.SimpleNamespace(**{name: bound(name) for name in (
+        "init", "rhs", "control", "step_end", "signals", "stage_signals", "switching")})
     py_kernel, _ = kernel.loop_functions("python_plant", fam, kinks=True)
     return py_kernel

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 from numba import carray, njit
 
-from dynsurf.core.helpers import borrowed
+from dynsurf.core.helpers import borrowed, runtime_flag
 from dynsurf.core.layout import (
     IP_CTRL_LO,
     IP_NM,
@@ -95,7 +95,8 @@ def _drive_src(op: int, t: float, dt: float, k0: int, n_sub: int, meas: np.ndarr
         st = OK
         for k in range(k0, k0 + n_sub):
             # no metric integrands here (empty index): sig and kk only fill the arguments
-            st = _rk4(t + k * dt, dt, x, m, p, ip, w, kk, True, info, sig, held[:0], kk)
+            st = _rk4(t + k * dt, dt, x, m, p, ip, w, kk, True, info, sig, held[:0], kk,
+                      runtime_flag(False))
             if st != OK:
                 return st
             xt = kk[4]
@@ -262,6 +263,17 @@ class _Loop:
         return status_of(self.packed, self.info)
 
 
+def _finite_time(t: Any, what: str) -> float:
+    """``t`` as a float, or a one-line ``ValueError`` naming ``what``."""
+    try:
+        tf = float(t)
+    except (TypeError, ValueError):
+        tf = math.nan
+    if not math.isfinite(tf):
+        raise ValueError(f"{what} must be a finite number of seconds (got {t!r:.40})")
+    return tf
+
+
 def _measurement(loop: _Loop, value: Any, what: str) -> None:
     """Copy a measurement into the loop's buffer, refusing wrong sizes and non-finite values."""
     names = loop.packed.state_names[: loop.nxp]
@@ -355,13 +367,14 @@ class Controller:
             The first control (a view, overwritten by the next call: copy to keep it).
         """
         lp = self._loop
+        t0 = _finite_time(t0, "controller.reset t0")
         lp.x[:] = lp.packed.x0
         lp.m[:] = lp.packed.m0
         lp.w[:] = 0.0
         _measurement(lp, lp.packed.x0[: lp.nxp] if measurement is None else measurement,
                      "controller.reset measurement")
-        st = lp.call(OP_RESET, float(t0))
-        lp.t = float(t0)
+        st = lp.call(OP_RESET, t0)
+        lp.t = t0
         self._ready = st == OK
         if st != OK:
             raise ControllerStopped(lp.status())
@@ -378,17 +391,21 @@ class Controller:
         Raises
         ------
         ValueError
-            A measurement of the wrong size or not finite (nothing is changed), or a time
-            not after the previous sample.
+            A measurement of the wrong size or not finite, or a time that is not a finite
+            number after the previous sample (nothing is changed).
         ControllerStopped
             The law failed (its status says where).
         """
         lp = self._loop
         if not self._ready:
             raise RuntimeError("controller.step before reset() (or after a failed step)")
-        if not t > lp.t:
-            raise ValueError(f"controller.step: t = {t!r} must be after the previous sample "
-                             f"t = {lp.t!r} (and finite)")
+        try:
+            later = lp.t < t < math.inf
+        except (TypeError, ValueError):  # not a number (a list, a string, an array …)
+            later = False
+        if not later:
+            raise ValueError(f"controller.step: t = {t!r:.40} must be a finite number after "
+                             f"the previous sample t = {lp.t!r}")
         meas = lp.fast_measurement(measurement)
         if meas is None:
             _measurement(lp, measurement, "controller.step measurement")
@@ -487,6 +504,7 @@ class PlantSimulator:
     def reset(self, t0: float = 0.0, x0: Sequence[float] | None = None) -> np.ndarray:
         """Back to the scenario's initial state (or ``x0`` for the plant states)."""
         lp = self._loop
+        t0 = _finite_time(t0, "plant.reset t0")
         lp.x[:] = lp.packed.x0
         lp.m[:] = lp.packed.m0
         lp.w[:] = 0.0
@@ -494,7 +512,7 @@ class PlantSimulator:
         lp.x[: lp.nxp] = lp.meas
         # the actuator chain starts from its configured memory, moved to the first control
         # by the controller's reset (the kernel's init does both on one state)
-        lp.t = lp.t0 = float(t0)
+        lp.t = lp.t0 = t0
         lp.steps = 0
         return lp.x[: lp.nxp]
 
