@@ -11,30 +11,34 @@ import numpy as np
 
 
 class ParamBuilder:
-    """Append float blocks to one parameter vector and remember their offsets."""
+    """Append float blocks to one parameter vector and remember their offsets.
+
+    The values are kept as Python floats and converted to one array at the end (packing is
+    on the per-run path of :func:`dynsurf.simulate`: one conversion, not one per block).
+    """
 
     def __init__(self) -> None:
-        self._chunks: list[np.ndarray] = []
-        self._n = 0
+        self._values: list[float] = []
 
     def add(self, values: Any) -> tuple[int, int]:
-        """Append ``values``; return ``(offset, length)``."""
-        arr = np.atleast_1d(np.asarray(values, dtype=float)).ravel()
-        off = self._n
-        self._chunks.append(arr)
-        self._n += arr.size
-        return off, arr.size
+        """Append ``values`` (a number, a sequence of numbers or an array); return
+        ``(offset, length)``."""
+        if isinstance(values, list | tuple):
+            vals = [float(v) for v in values]
+        else:
+            vals = np.asarray(values, dtype=float).ravel().tolist()
+        off = len(self._values)
+        self._values += vals
+        return off, len(vals)
 
     @property
     def size(self) -> int:
         """Number of values appended so far (the offset of the next block)."""
-        return self._n
+        return len(self._values)
 
     def array(self) -> np.ndarray:
         """The concatenated float64 vector."""
-        if not self._chunks:
-            return np.zeros(0)
-        return np.ascontiguousarray(np.concatenate(self._chunks))
+        return np.array(self._values, dtype=float)
 
 
 @dataclass

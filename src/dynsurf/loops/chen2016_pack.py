@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from dynsurf.blocks import references
-from dynsurf.blocks.actuator_chain import ChainLayout, chain_layout, switching_count
+from dynsurf.blocks.actuator_chain import BlockSpec, chain_layout, switching_count
 from dynsurf.blocks.controller_chen2016 import SIGNAL_CODES, aux_size, cp_size, xc_size
 from dynsurf.core.layout import (
     FAMILY_CHEN2016,
@@ -52,17 +52,20 @@ def plant_block(spec: S.PlantSpec) -> tuple[Any, list[float], list[float], list[
     return compiled, [float(v) for v in spec.params.values()], list(spec.x0), list(spec.states)
 
 
-def chain_of(sc: S.Scenario, channel: int, p_offset: int) -> ChainLayout:
-    """The actuator chain of ``channel`` (validated by the scenario) for packing."""
-    return chain_layout(sc.chain_blocks(channel), p_offset)
-
-
-def v_max_of(sc: S.Scenario) -> float:
+def v_max_of(blocks: list[BlockSpec]) -> float:
     """The saturation level of a chain whose first block saturates (``inf`` otherwise)."""
-    blocks = sc.actuator_list()
-    if blocks and isinstance(blocks[0], S.SaturationAct):
-        return float(blocks[0].block_params(0)["v_max"])
+    if blocks and blocks[0].kind == "saturation":
+        return float(blocks[0].params["v_max"])
     return math.inf
+
+
+def initial_weights(w0: float | list[float], q: int) -> list[float]:
+    """The NN's initial weights: one value for every input, or one per input."""
+    w = w0 if isinstance(w0, list) else [w0]
+    if len(w) not in (1, q):
+        raise ValueError(f"controller.W0 needs one value or one per NN input ({q}, got "
+                         f"{len(w)})")
+    return [float(v) for v in (w * q if len(w) == 1 else w)]
 
 
 def signal_names(n: int, plant_states: list[str]) -> list[str]:
@@ -101,13 +104,13 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[Any, list[float], list[f
     p_off, p_len = pb.add(pblock)
     r_off, r_len = pb.add(ref.block())
     c_off, c_len = pb.add(cp)
-    chain = chain_of(sc, 0, pb.size)
+    blocks = sc.chain_blocks(0)  # validated by the scenario
+    chain = chain_layout(blocks, pb.size)
     pb.add(chain.p_block)
     nxp = len(x0p)
     nx = nxp + xc_size(n, q)
-    w0 = np.broadcast_to(np.asarray(c.W0, dtype=float), (q,)) if use_nn else np.zeros(q)
-    xc0 = np.concatenate([[0.0], np.zeros(n - 1), w0, [c.eps_hat0]])
-    x0 = np.concatenate([np.asarray(x0p, dtype=float), xc0])
+    w0 = initial_weights(c.W0, q) if use_nn else [0.0] * q
+    x0 = np.array([*x0p, 0.0, *([0.0] * (n - 1)), *w0, c.eps_hat0], dtype=float)
     sig = signal_names(n, pnames)
     ip = np.zeros(fam.I_CODES + q + len(chain.ip_words), dtype=np.int64)
     ip[IP_FAMILY] = FAMILY_CHEN2016
@@ -129,7 +132,7 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[Any, list[float], list[f
     assert aux_size(n) == 3 * n + 1
     states = (pnames + ["int_e"] + [f"beta{i}" for i in range(2, n + 1)]
               + [f"W{k + 1}" for k in range(q)] + ["eps_hat"])
-    m0 = np.concatenate([[0.0, 0.0], np.asarray(chain.mem0, dtype=float)])
+    m0 = np.array([0.0, 0.0, *chain.mem0], dtype=float)
     return Packed(p=pb.array(), ip=ip, x0=x0, m0=m0, state_names=states,
                   has_memory=chain.mem_size > 0, held_slots=[fam.M_HELD],
                   control_names=["u"],
@@ -138,7 +141,7 @@ def pack_chen2016(sc: S.Scenario, plant_override: tuple[Any, list[float], list[f
                              if hasattr(fn, "address")},
                   signal_names=sig, metric_signals=["e", "v"],
                   extra={"order": n, "nn_inputs": inputs, "scheme": c.scheme,
-                         "lambda_used": lam, "v_max": v_max_of(sc),
+                         "lambda_used": lam, "v_max": v_max_of(blocks),
                          "actuator_chain": list(chain.kinds),
                          "describe_index": lambda code, i: (
                              f"actuator chain ({', '.join(chain.kinds)}): an ode backlash step "

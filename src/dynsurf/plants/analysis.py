@@ -183,11 +183,11 @@ def compiled_plant(plant: Any, family: str) -> Any:
     Packing calls this for every run of a batch: after the first call it costs a dictionary
     look-up, not a new program (parameter values are not part of it).
     """
-    from dynsurf.plants.codegen import compile_program
-
     key = _fast_key(plant, family)
     got = _COMPILED.get(key)
     if got is None:
+        from dynsurf.plants.codegen import compile_program
+
         prog = p1_program(plant) if family == "chen2016" else p2_program(plant)
         got = _COMPILED.setdefault(key, compile_program(prog))
     return got
