@@ -75,6 +75,10 @@ TARGET_REL = 1e-6
 
 
 # ----------------------------------------------------------------------------- helpers
+#: calls of ds.simulate per timed repeat of B1's per-call overhead
+PER_CALL_GROUP = 20
+
+
 def timed(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> dict[str, Any]:
     """Thread-CPU median and wall minimum (and median) of ``fn()`` over ``repeats`` calls.
 
@@ -375,9 +379,18 @@ def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
             "ns_per_step_kernel": kern_med / s_.simulation.n_steps * 1e9,
             "what": f"ds.simulate(record=False), RK4 dt={s_.simulation.dt:g}"
                     + (", kinks located" if loc else "")}
+    iae = out["lines"]["dynsurf"]["IAE"]  # the headline setting's (the loop ends on the other)
     out["lines"]["dynsurf (record=True)"] = {
         **timed(lambda: ds.simulate(sc), repeats, warmup=1), "IAE": iae,
         "rel_err": rel(iae, ref), "what": "ds.simulate(record=True): all signals kept"}
+    # what one call of ds.simulate costs besides its steps (pack, kernel call, result): the
+    # same scenario cut to two steps, timed in groups of PER_CALL_GROUP calls
+    tiny = sc.with_(**{"simulation.t_final": 2 * dt})
+    per = timed(lambda: [ds.simulate(tiny, record=False) for _ in range(PER_CALL_GROUP)],
+                repeats, warmup=2)
+    out["per_call"] = {**per, "calls_per_repeat": PER_CALL_GROUP,
+                       "cpu_median_us": per["cpu_median_s"] / PER_CALL_GROUP * 1e6,
+                       "what": "ds.simulate(record=False) of B1's scenario cut to two steps"}
     # dynsurf's compiled adaptive pair (solver = "dopri5"), its rtol by the same rule
     dp_scan: dict[str, Any] = {}
     for rtol in RTOL_SCAN:
