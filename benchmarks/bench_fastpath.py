@@ -75,6 +75,8 @@ TARGET_REL = 1e-6
 
 
 # ----------------------------------------------------------------------------- helpers
+#: B1's dynsurf lines take this many times the repeats of the slow lines' (a call is ~1 ms)
+FAST_REPEATS = 10
 #: calls of ds.simulate per timed repeat of B1's per-call overhead
 PER_CALL_GROUP = 20
 
@@ -369,8 +371,10 @@ def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
         def one(s_: ds.Scenario = s_, kern: list[float] = kern) -> None:
             kern.append(ds.simulate(s_, record=False).settings["wall_time_s"])
 
-        line = timed(one, repeats, warmup=3)
-        kern_med = statistics.median(kern[-repeats:])
+        # a line lasts ~ 1 ms per call: many calls, so that a pause of the shared machine
+        # (other jobs) cannot move its median
+        line = timed(one, FAST_REPEATS * repeats, warmup=3)
+        kern_med = statistics.median(kern[-FAST_REPEATS * repeats:])
         iae = ds.simulate(s_).metrics()["IAE"]
         loc = s_.simulation.locate_kinks
         out["lines"][label] = {
