@@ -158,10 +158,16 @@ def b1_scenario(dt: float = B1_DT, locate: bool = False) -> ds.Scenario:
                                                      "simulation.locate_kinks": locate})
 
 
+def dopri_overrides(rtol: float) -> dict[str, Any]:
+    """The overrides of a run with dynsurf's compiled Dormand–Prince pair at ``rtol``
+    (atol = rtol · ATOL_FACTOR), for B1 and B3 alike."""
+    return {"simulation.solver": "dopri5", "simulation.rtol": rtol,
+            "simulation.atol": rtol * ATOL_FACTOR}
+
+
 def b1_dopri_scenario(rtol: float) -> ds.Scenario:
-    """B1's run with dynsurf's compiled Dormand–Prince pair at ``rtol`` (atol = rtol · 1e-2)."""
-    return b1_scenario().with_(**{"simulation.solver": "dopri5", "simulation.rtol": rtol,
-                                  "simulation.atol": rtol * ATOL_FACTOR})
+    """B1's run with dynsurf's compiled Dormand–Prince pair at ``rtol``."""
+    return b1_scenario().with_(**dopri_overrides(rtol))
 
 
 def rel(a: float, b: float) -> float:
@@ -399,13 +405,13 @@ def b1(repeats: int, slow_repeats: int, with_control: bool) -> dict[str, Any]:
     dp_scan: dict[str, Any] = {}
     for rtol in RTOL_SCAN:
         r_ = ds.simulate(b1_dopri_scenario(rtol), record=False)
-        dp_scan[f"{rtol:g}"] = {"IAE": r_.metrics()["IAE"],
-                                "rel_err": rel(r_.metrics()["IAE"], ref),
+        iae_dp = r_.metrics()["IAE"]
+        dp_scan[f"{rtol:g}"] = {"IAE": iae_dp, "rel_err": rel(iae_dp, ref),
                                 "nfev": r_.settings["nfev"],
                                 "steps_accepted": r_.settings["steps_accepted"],
                                 "steps_rejected": r_.settings["steps_rejected"]}
     dp_rtol = loosest_ok(RTOL_SCAN, [dp_scan[f"{r:g}"]["rel_err"] for r in RTOL_SCAN],
-                         TARGET_REL) or RTOL_SCAN[-1]
+                         TARGET_REL) or min(RTOL_SCAN)
     sc_dp = b1_dopri_scenario(dp_rtol)
     out["lines"]["dynsurf dopri5"] = {
         **timed(lambda: ds.simulate(sc_dp, record=False), repeats, warmup=2),
@@ -601,12 +607,6 @@ def _b3_err(got: dict[str, float], ref: dict[str, float]) -> float:
     return err if got["ok"] else math.inf
 
 
-def b3_dopri_solver(rtol: float) -> dict[str, Any]:
-    """The overrides of B3's run with the compiled Dormand–Prince pair (atol = rtol · 1e-2)."""
-    return {"simulation.solver": "dopri5", "simulation.rtol": rtol,
-            "simulation.atol": rtol * ATOL_FACTOR}
-
-
 def b3_accuracy() -> dict[str, Any]:
     """dt of the corrected P2 run by the loosest-ok rule: margins within 1e-4, RMS within 0.1 %.
 
@@ -620,7 +620,7 @@ def b3_accuracy() -> dict[str, Any]:
     dt = loosest_ok(B3_DT_SCAN, [scan[f"{d:g}"]["err_over_tol"] for d in B3_DT_SCAN], 1.0)
     dp_scan: dict[str, Any] = {}
     for rtol in RTOL_SCAN:
-        got = _b3_summary(1e-3, b3_dopri_solver(rtol))
+        got = _b3_summary(1e-3, dopri_overrides(rtol))
         dp_scan[f"{rtol:g}"] = {**got, "err_over_tol": _b3_err(got, ref)}
     dp_rtol = loosest_ok(RTOL_SCAN, [dp_scan[f"{r:g}"]["err_over_tol"] for r in RTOL_SCAN],
                          1.0)
@@ -645,7 +645,7 @@ def b3(repeats: int) -> dict[str, Any]:
                       ("corrected (reaches 15 s)", {"controller.variant": "corrected"}),
                       ("corrected, dopri5 (equal accuracy)",
                        {"controller.variant": "corrected",
-                        **b3_dopri_solver(acc["dopri5_rtol"])}),
+                        **dopri_overrides(acc["dopri5_rtol"])}),
                       ("printed (stops early)", {})):
         sc = ds.scenario("liu2016/mimo3").with_(**ov)
         res = ds.simulate(sc, record=False, on_failure="ignore")

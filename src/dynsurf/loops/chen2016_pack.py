@@ -60,12 +60,9 @@ def v_max_of(blocks: list[BlockSpec]) -> float:
 
 
 def initial_weights(w0: float | list[float], q: int) -> list[float]:
-    """The NN's initial weights: one value for every input, or one per input."""
-    w = w0 if isinstance(w0, list) else [w0]
-    if len(w) not in (1, q):
-        raise ValueError(f"controller.W0 needs one value or one per NN input ({q}, got "
-                         f"{len(w)})")
-    return [float(v) for v in (w * q if len(w) == 1 else w)]
+    """The NN's initial weights: one value for every input, or one per input (the scenario
+    checks that a list has ``q`` values)."""
+    return [float(v) for v in w0] if isinstance(w0, list) else [float(w0)] * q
 
 
 def signal_names(n: int, plant_states: list[str]) -> list[str]:

@@ -221,8 +221,10 @@ class _ActBlock(_Strict):
     def block_params(self, j: int) -> dict[str, Any]:
         """Parameters of channel ``j`` (0-based) for :func:`~dynsurf.blocks.actuator_chain
         .chain_layout`."""
-        return {name: val[j] if isinstance(val, list) else val
-                for name, val in self if name != "type" and val is not None}
+        out: dict[str, Any] = {}
+        for name, val in self.model_dump(exclude={"type"}, exclude_none=True).items():
+            out[name] = val[j] if isinstance(val, list) else val
+        return out
 
     def list_lengths(self) -> dict[str, int]:
         """The fields given as lists, with their lengths."""
